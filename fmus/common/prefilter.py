@@ -1,0 +1,46 @@
+"""Third-order command prefilter of Section VI.
+
+    r/r_c = wn1*wn2^2 / ((s + wn1)(s^2 + 2*z*wn2*s + wn2^2))
+
+in phase-variable form with state (r, rdot, rddot), so the filter gives the reference and its
+first two derivatives. The controllers are sampled: the command is held over a step (zero-order
+hold) and the state is advanced by the exact discretization of that hold.
+"""
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+from scipy.linalg import expm
+
+
+def coefficients(wn1: float, wn2: float, z: float):
+    """(a0, a1, a2) of s^3 + a2 s^2 + a1 s + a0."""
+    a2 = wn1 + 2.0 * z * wn2
+    a1 = wn2 ** 2 + 2.0 * z * wn2 * wn1
+    a0 = wn1 * wn2 ** 2
+    return a0, a1, a2
+
+
+def continuous(wn1: float, wn2: float, z: float):
+    a0, a1, a2 = coefficients(wn1, wn2, z)
+    A = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [-a0, -a1, -a2]])
+    B = np.array([0.0, 0.0, a0])
+    return A, B
+
+
+@lru_cache(maxsize=64)
+def discrete(wn1: float, wn2: float, z: float, h: float):
+    """Exact zero-order-hold discretization (Ad, Bd) for step h."""
+    A, B = continuous(wn1, wn2, z)
+    M = np.zeros((4, 4))
+    M[:3, :3] = A
+    M[:3, 3] = B
+    E = expm(M * h)
+    return E[:3, :3].copy(), E[:3, 3].copy()
+
+
+def step(state: np.ndarray, command: float, h: float, wn1: float, wn2: float, z: float) -> np.ndarray:
+    """State after h seconds with the command held."""
+    Ad, Bd = discrete(float(wn1), float(wn2), float(z), float(h))
+    return Ad @ state + Bd * command

@@ -1,0 +1,319 @@
+"""FMI plumbing shared by the three FMUs.
+
+Each FMU class derives from :class:`CoSimSlave` and only maps variables onto its core maths. This
+module supplies what pythonfmu 0.7 leaves out (see ../shared/FMI_NOTES.md):
+
+* units, explicit variability/initial and a standard ``generationDateAndTime`` in the XML;
+* ``ModelStructure/Outputs`` with truthful ``dependencies`` and ``InitialUnknowns``;
+* get/set/serialize FMU state covering hidden internal state (arrays are copied, not referenced);
+* input and parameter checks that end in fmi2Discard with a logged message, never fmi2Fatal.
+
+pythonfmu ignores the return value of every callback but ``do_step``, and turns any exception into
+fmi2Fatal. So a bad value is logged (status error) when it arrives, and the next ``doStep`` refuses
+the step (returns False: fmi2Discard) repeating the message, until the value is corrected.
+"""
+from __future__ import annotations
+
+import copy
+import datetime
+import math
+from dataclasses import dataclass
+from typing import Any, Callable, Dict, Iterable, List, Optional, Sequence
+
+import numpy as np
+from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real
+from pythonfmu.enums import Fmi2Status
+
+# Units used by the FMUs, as FMI 2.0 UnitDefinitions: name -> SI base-unit exponents and factor.
+UNITS: Dict[str, Dict[str, float]] = {
+    "1": {},
+    "s": {"s": 1},
+    "1/s": {"s": -1},
+    "1/s2": {"s": -2},
+    "ft": {"m": 1, "factor": 0.3048},
+    "ft/s": {"m": 1, "s": -1, "factor": 0.3048},
+    "ft/s2": {"m": 1, "s": -2, "factor": 0.3048},
+    "rad": {"rad": 1},
+    "rad/s": {"rad": 1, "s": -1},
+    "rad/s2": {"rad": 1, "s": -2},
+    "1/ft": {"m": -1, "factor": 1 / 0.3048},
+    "rad/(ft.s)": {"rad": 1, "m": -1, "s": -1, "factor": 1 / 0.3048},
+    "rad/(ft.s2)": {"rad": 1, "m": -1, "s": -2, "factor": 1 / 0.3048},
+}
+
+
+@dataclass
+class Bound:
+    """Admissible range of a parameter: lo/hi may be None; strict bounds exclude the end point."""
+
+    lo: Optional[float] = None
+    hi: Optional[float] = None
+    lo_strict: bool = False
+    hi_strict: bool = False
+
+    def check(self, value: float) -> bool:
+        if self.lo is not None and (value < self.lo or (self.lo_strict and value == self.lo)):
+            return False
+        if self.hi is not None and (value > self.hi or (self.hi_strict and value == self.hi)):
+            return False
+        return True
+
+    def text(self) -> str:
+        left = "-inf" if self.lo is None else repr(self.lo)
+        right = "inf" if self.hi is None else repr(self.hi)
+        lb = "(" if (self.lo is None or self.lo_strict) else "["
+        rb = ")" if (self.hi is None or self.hi_strict) else "]"
+        return f"{lb}{left}, {right}{rb}"
+
+
+POSITIVE = Bound(0.0, None, lo_strict=True)
+NONNEGATIVE = Bound(0.0, None)
+
+
+class CoSimSlave(Fmi2Slave):
+    """Base class: declare variables with :meth:`real`, :meth:`integer`, :meth:`boolean`.
+
+    Subclasses set ``hidden_state`` (attribute names of internal state saved with the FMU state),
+    implement :meth:`check_parameters` (extra cross checks), :meth:`initialize` (called on leaving
+    initialization mode), :meth:`update_outputs` (outputs from current inputs and states) and
+    :meth:`advance` (internal states over one step, inputs held; returns an error text or None).
+    """
+
+    hidden_state: Sequence[str] = ()
+    description = ""
+    author = "hfv-cosim developers"
+    version = "0.1.0"
+    license = "MIT"
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self._units: Dict[str, str] = {}
+        self._bounds: Dict[str, Bound] = {}
+        self._deps: Dict[str, List[str]] = {}
+        self._init_deps: Dict[str, List[str]] = {}
+        self._bad_inputs: Dict[str, str] = {}
+        self._param_problems: List[str] = []
+        self._dirty = True
+        self._initialized = False
+        self.time = 0.0
+        self._vr_by_name: Dict[str, int] = {}
+
+    # ---- declaration -------------------------------------------------------------------------
+    def _declare(self, var, start, unit, bound):
+        if not hasattr(self, var.name):
+            setattr(self, var.name, start)
+        self.register_variable(var)
+        self._vr_by_name[var.name] = var.value_reference
+        if unit is not None:
+            self._units[var.name] = unit
+        if bound is not None:
+            self._bounds[var.name] = bound
+
+    def real(self, name: str, causality: str, start: float = 0.0, unit: Optional[str] = None,
+             description: str = "", bound: Optional[Bound] = None,
+             depends_on: Optional[Iterable[str]] = None, init_depends_on: Iterable[str] = (),
+             variability: Optional[str] = None):
+        """Declare a Real. For outputs, ``depends_on`` lists the inputs with direct feedthrough and
+        ``init_depends_on`` the parameters the initial value is computed from."""
+        c = Fmi2Causality[causality]
+        if variability is None:
+            variability = {"parameter": "fixed", "input": "continuous", "output": "continuous",
+                           "local": "continuous"}[causality]
+        v = Fmi2Variability[variability]
+        initial = None
+        if causality == "output" or causality == "local":
+            initial = Fmi2Initial.calculated
+        elif causality == "parameter":
+            initial = Fmi2Initial.exact
+        self._declare(Real(name, causality=c, variability=v, initial=initial,
+                           description=f"{description} [{unit}]" if unit and unit != "1" else description),
+                      float(start), unit, bound)
+        if causality == "output":
+            self._deps[name] = list(depends_on or [])
+            self._init_deps[name] = list(self._deps[name]) + list(init_depends_on)
+
+    def integer(self, name: str, start: int, description: str = "", bound: Optional[Bound] = None):
+        self._declare(Integer(name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
+                              initial=Fmi2Initial.exact, description=description), int(start), None, bound)
+
+    def boolean(self, name: str, start: bool, description: str = ""):
+        self._declare(Boolean(name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
+                              initial=Fmi2Initial.exact, description=description), bool(start), None, None)
+
+    # ---- hooks for subclasses ----------------------------------------------------------------
+    def check_parameters(self) -> List[str]:
+        """Cross checks beyond the per-variable bounds; return messages naming the variables."""
+        return []
+
+    def initialize(self) -> None:
+        """Start internal states from parameters and the inputs seen at initialization."""
+
+    def update_outputs(self) -> None:
+        """Compute outputs from the current inputs and internal states."""
+
+    def advance(self, t: float, h: float) -> Optional[str]:
+        """Advance internal states from t to t + h with inputs held. Return None or an error text."""
+        return None
+
+    # ---- FMI callbacks ---------------------------------------------------------------------
+    def _names(self, causality: Fmi2Causality) -> List[str]:
+        return [v.name for v in self.vars.values() if v.causality == causality]
+
+    def _validate_parameters(self) -> List[str]:
+        problems = []
+        for name in self._names(Fmi2Causality.parameter):
+            value = getattr(self, name)
+            if isinstance(value, float) and not math.isfinite(value):
+                problems.append(f"parameter {name} = {value}: expected a finite value")
+                continue
+            b = self._bounds.get(name)
+            if b is not None and not b.check(value):
+                problems.append(f"parameter {name} = {value}: expected a value in {b.text()}")
+        if not problems:
+            problems += self.check_parameters()
+        return problems
+
+    def exit_initialization_mode(self):
+        self._param_problems = self._validate_parameters()
+        for p in self._param_problems:
+            self.log(p, status=Fmi2Status.error)
+        if not self._param_problems:
+            self.initialize()
+            self._initialized = True
+            self._refresh()
+
+    def setup_experiment(self, start_time, stop_time, tolerance):
+        self.time = float(start_time)
+
+    def set_real(self, vrs, values):
+        for vr, value in zip(vrs, values):
+            var = self.vars[vr]
+            if not math.isfinite(value):
+                msg = f"{var.causality.name} {var.name} = {value}: expected a finite value"
+                self._bad_inputs[var.name] = msg
+                self.log(msg, status=Fmi2Status.error)
+                continue
+            self._bad_inputs.pop(var.name, None)
+            super().set_real([vr], [value])
+        self._dirty = True
+
+    def set_integer(self, vrs, values):
+        super().set_integer(vrs, values)
+        self._dirty = True
+
+    def set_boolean(self, vrs, values):
+        super().set_boolean(vrs, values)
+        self._dirty = True
+
+    def _refresh(self):
+        if self._dirty and self._initialized and not self._bad_inputs:
+            self.update_outputs()
+            self._dirty = False
+
+    def get_real(self, vrs):
+        self._refresh()
+        return super().get_real(vrs)
+
+    def _refuse(self, msg: str) -> bool:
+        self.log(msg, status=Fmi2Status.error)
+        return False
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        if self._param_problems:
+            return self._refuse("; ".join(self._param_problems))
+        if self._bad_inputs:
+            return self._refuse("; ".join(self._bad_inputs.values()))
+        if not (math.isfinite(step_size) and step_size > 0.0):
+            return self._refuse(f"communication step size = {step_size}: expected a finite value > 0")
+        if not math.isfinite(current_time):
+            return self._refuse(f"currentCommunicationPoint = {current_time}: expected a finite value")
+        self._refresh()
+        saved = self._get_fmu_state()
+        err = self.advance(current_time, step_size)
+        if err is None:
+            self._dirty = True
+            self._refresh()
+            err = self._nonfinite_output()
+        if err is not None:
+            self._set_fmu_state(saved)
+            return self._refuse(f"step from t = {current_time} s with h = {step_size} s refused: {err}")
+        self.time = current_time + step_size
+        return True
+
+    def _nonfinite_output(self) -> Optional[str]:
+        for name in self._names(Fmi2Causality.output):
+            value = getattr(self, name)
+            if not math.isfinite(value):
+                return f"output {name} became {value}"
+        return None
+
+    # ---- FMU state ---------------------------------------------------------------------------
+    def _get_fmu_state(self) -> Dict[str, Any]:
+        state: Dict[str, Any] = {v.name: v.getter() for v in self.vars.values()}
+        hidden = {}
+        for a in tuple(self.hidden_state) + ("time", "_dirty", "_initialized"):
+            value = getattr(self, a)
+            hidden[a] = value.tolist() if isinstance(value, np.ndarray) else copy.deepcopy(value)
+        state["__hidden__"] = hidden
+        state["__arrays__"] = [a for a in self.hidden_state if isinstance(getattr(self, a), np.ndarray)]
+        state["__bad_inputs__"] = dict(self._bad_inputs)
+        state["__param_problems__"] = list(self._param_problems)
+        return state
+
+    def _set_fmu_state(self, state: Dict[str, Any]):
+        by_name = {v.name: v for v in self.vars.values()}
+        for name, value in state.items():
+            v = by_name.get(name)
+            if v is not None and v.setter is not None:
+                v.setter(value)
+        arrays = set(state.get("__arrays__", ()))
+        for a, value in state.get("__hidden__", {}).items():
+            setattr(self, a, np.array(value, dtype=float) if a in arrays else copy.deepcopy(value))
+        self._bad_inputs = dict(state.get("__bad_inputs__", {}))
+        self._param_problems = list(state.get("__param_problems__", []))
+
+    # ---- model description -----------------------------------------------------------------
+    def to_xml(self, model_options: Dict[str, str] = dict()):
+        from xml.etree.ElementTree import Element, SubElement
+
+        root = super().to_xml(model_options)
+        now = datetime.datetime.now(datetime.timezone.utc).replace(microsecond=0)
+        root.set("generationDateAndTime", now.strftime("%Y-%m-%dT%H:%M:%SZ"))
+
+        used = sorted(set(self._units.values()))
+        if used:
+            ud = Element("UnitDefinitions")
+            for u in used:
+                unit = SubElement(ud, "Unit", {"name": u})
+                spec = dict(UNITS[u])
+                factor = spec.pop("factor", None)
+                attrs = {k: str(int(e)) for k, e in spec.items()}
+                if factor is not None:
+                    attrs["factor"] = repr(factor)
+                SubElement(unit, "BaseUnit", attrs)
+            cs_index = list(root).index(root.find("CoSimulation"))
+            root.insert(cs_index + 1, ud)
+
+        index = {}
+        for i, sv in enumerate(root.find("ModelVariables")):
+            index[sv.get("name")] = i + 1
+            unit = self._units.get(sv.get("name"))
+            if unit is not None:
+                sv.find("Real").set("unit", unit)
+
+        structure = root.find("ModelStructure")
+        for child in list(structure):
+            structure.remove(child)
+        outputs = self._names(Fmi2Causality.output)
+        if outputs:
+            out_node = SubElement(structure, "Outputs")
+            init_node = Element("InitialUnknowns")
+            for name in outputs:
+                SubElement(out_node, "Unknown", {
+                    "index": str(index[name]),
+                    "dependencies": " ".join(str(index[d]) for d in sorted(self._deps[name], key=index.get))})
+                SubElement(init_node, "Unknown", {
+                    "index": str(index[name]),
+                    "dependencies": " ".join(str(index[d]) for d in sorted(self._init_deps[name], key=index.get))})
+            structure.append(init_node)
+        return root

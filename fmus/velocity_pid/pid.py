@@ -1,0 +1,46 @@
+"""Velocity loop of Section VI: PID on e = V_r - V, output the fuel equivalence ratio Phi.
+
+A sampled PID with a first-order derivative filter and optional output limits with conditional
+integration (the integrator holds while the output is saturated and the error drives it further).
+
+    Phi = sat(Kp*e + Ki*I + Kd*D),   D = (e - x_f)/T_f   (filtered derivative, x_f' = (e - x_f)/T_f)
+    I' = e                            (held while saturated in the direction of e)
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+
+@dataclass
+class PidGains:
+    Kp: float = 0.5       # 1/(ft/s)
+    Ki: float = 0.001     # 1/(ft)
+    Kd: float = 0.01      # s/(ft/s)
+    T_f: float = 0.05     # derivative filter time constant [s]
+    limits: bool = False  # output limits on/off (the paper has none)
+    Phi_min: float = 0.0
+    Phi_max: float = 1.5
+
+
+@dataclass
+class PidState:
+    I: float = 0.0    # integral of e [ft]
+    x_f: float = 0.0  # derivative filter state [ft/s]
+
+
+def output(g: PidGains, s: PidState, e: float):
+    """(Phi, unsaturated Phi, filtered derivative D) for the error e and the state s."""
+    D = (e - s.x_f) / g.T_f
+    u = g.Kp * e + g.Ki * s.I + g.Kd * D
+    Phi = min(max(u, g.Phi_min), g.Phi_max) if g.limits else u
+    return Phi, u, D
+
+
+def advance(g: PidGains, s: PidState, e: float, h: float) -> PidState:
+    """State after h seconds with e held."""
+    Phi, u, _ = output(g, s, e)
+    saturated = g.limits and ((u > g.Phi_max and e > 0.0) or (u < g.Phi_min and e < 0.0))
+    I = s.I if saturated else s.I + e * h
+    x_f = e + (s.x_f - e) * math.exp(-h / g.T_f)
+    return PidState(I=I, x_f=x_f)
