@@ -74,8 +74,9 @@ class CoSimSlave(Fmi2Slave):
     """Base class: declare variables with :meth:`real`, :meth:`integer`, :meth:`boolean`.
 
     Subclasses set ``hidden_state`` (attribute names of internal state saved with the FMU state),
-    implement :meth:`check_parameters` (extra cross checks), :meth:`initialize` (called on leaving
-    initialization mode), :meth:`update_outputs` (outputs from current inputs and states) and
+    implement :meth:`check_parameters` (extra cross checks), :meth:`initialize` (start the internal
+    states from parameters and inputs; called on every output evaluation before the first doStep),
+    :meth:`update_outputs` (outputs from current inputs and states) and
     :meth:`advance` (internal states over one step, inputs held; returns an error text or None).
     """
 
@@ -95,6 +96,7 @@ class CoSimSlave(Fmi2Slave):
         self._param_problems: List[str] = []
         self._dirty = True
         self._initialized = False
+        self._stepped = False
         self.time = 0.0
         self._vr_by_name: Dict[str, int] = {}
 
@@ -177,10 +179,9 @@ class CoSimSlave(Fmi2Slave):
         self._param_problems = self._validate_parameters()
         for p in self._param_problems:
             self.log(p, status=Fmi2Status.error)
-        if not self._param_problems:
-            self.initialize()
-            self._initialized = True
-            self._refresh()
+        self._initialized = True
+        self._dirty = True
+        self._refresh()
 
     def setup_experiment(self, start_time, stop_time, tolerance):
         self.time = float(start_time)
@@ -206,9 +207,22 @@ class CoSimSlave(Fmi2Slave):
         self._dirty = True
 
     def _refresh(self):
-        if self._dirty and self._initialized and not self._bad_inputs:
-            self.update_outputs()
-            self._dirty = False
+        """Bring the outputs up to date with the inputs.
+
+        Until the first doStep the internal states are (re)started from the parameters and the
+        inputs seen so far (``initialize``), so the result is the same whether or not the importer
+        exchanges values during initialization mode.
+        """
+        if not self._dirty or self._bad_inputs:
+            return
+        if not self._stepped:
+            if not self._initialized and self._validate_parameters():
+                return
+            if self._param_problems:
+                return
+            self.initialize()
+        self.update_outputs()
+        self._dirty = False
 
     def get_real(self, vrs):
         self._refresh()
@@ -231,6 +245,7 @@ class CoSimSlave(Fmi2Slave):
         saved = self._get_fmu_state()
         err = self.advance(current_time, step_size)
         if err is None:
+            self._stepped = True
             self._dirty = True
             self._refresh()
             err = self._nonfinite_output()
@@ -238,6 +253,7 @@ class CoSimSlave(Fmi2Slave):
             self._set_fmu_state(saved)
             return self._refuse(f"step from t = {current_time} s with h = {step_size} s refused: {err}")
         self.time = current_time + step_size
+        self._stepped = True
         return True
 
     def _nonfinite_output(self) -> Optional[str]:
@@ -251,7 +267,7 @@ class CoSimSlave(Fmi2Slave):
     def _get_fmu_state(self) -> Dict[str, Any]:
         state: Dict[str, Any] = {v.name: v.getter() for v in self.vars.values()}
         hidden = {}
-        for a in tuple(self.hidden_state) + ("time", "_dirty", "_initialized"):
+        for a in tuple(self.hidden_state) + ("time", "_dirty", "_initialized", "_stepped"):
             value = getattr(self, a)
             hidden[a] = value.tolist() if isinstance(value, np.ndarray) else copy.deepcopy(value)
         state["__hidden__"] = hidden
