@@ -1,0 +1,419 @@
+"""Rigid longitudinal HFV plant: the curve-fit model printed by Xu, Yang and Pan (TNNLS 2015).
+
+Plain maths, no FMI. Equations (1)-(5) of the paper, as fixed in ``shared/MODEL.md``
+(flat earth, thrust line through the centre of gravity for the force equations, ``T sin(alpha)``
+kept in the flight-path equation)::
+
+    Vdot     = (T cos(alpha) - D)/m - g sin(gamma)
+    hdot     = V sin(gamma)
+    gammadot = (L + T sin(alpha))/(m V) - g cos(gamma)/V
+    alphadot = q - gammadot
+    qdot     = Myy/Iyy
+
+    T    = (b1 Phi + b2) alpha^3 + (b3 Phi + b4) alpha^2 + (b5 Phi + b6) alpha + (b7 Phi + b8)
+    D    = qbar S (CD_a2 alpha^2 + CD_a alpha + CD_0)
+    L    = qbar S (CL_0 + CL_a alpha)
+    Myy  = zT T + qbar S cbar (CM_a2 alpha^2 + CM_a alpha + CM_0 + CM_de delta_e)
+    qbar = rho V^2 / 2,   rho = rho0 exp(-(h - h0_ref)/hs)
+
+The state is the tuple ``(V, h, alpha, gamma, q)`` in ft/s, ft, rad, rad, rad/s; the inputs are
+``delta_e`` (rad) and ``Phi`` (1). Forces are per unit span (lbf/ft), moments in lbf ft/ft.
+
+The derivative function is the hot path of every co-simulation step: it uses plain Python floats
+and :mod:`math`, and reads the (perturbed) coefficients from a precomputed :class:`PlantCoeffs`
+tuple, never from the dataclass fields.
+
+References
+----------
+B. Xu, C. Yang, Y. Pan, "Global Neural Dynamic Surface Tracking Control of Strict-Feedback Systems
+With Application to Hypersonic Flight Vehicle", IEEE TNNLS 26(10), 2015, Section II, eqs. (1)-(5).
+J. T. Parker, A. Serrani, S. Yurkovich, M. A. Bolender, D. B. Doman, "Control-oriented modeling of
+an air-breathing hypersonic vehicle", J. Guid. Control Dyn. 30(3), 2007.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple, Sequence, Tuple, Union
+
+State = Tuple[float, float, float, float, float]
+
+#: Flight condition of the paper's simulations (Section VI): velocity [ft/s] and altitude [ft].
+V_CRUISE = 7850.0
+H_CRUISE = 86000.0
+
+
+class PlantCoeffs(NamedTuple):
+    """Effective (perturbed) constants of the plant, in the order the derivative function unpacks them.
+
+    Built by :meth:`PlantParams.coefficients`; every aerodynamic and thrust coefficient here already
+    includes its relative perturbation. Units as in :class:`PlantParams`.
+    """
+
+    m: float
+    Iyy: float
+    S: float
+    cbar: float
+    zT: float
+    rho0: float
+    h0_ref: float
+    hs: float
+    g: float
+    CL_0: float
+    CL_a: float
+    CD_0: float
+    CD_a: float
+    CD_a2: float
+    CM_0: float
+    CM_a: float
+    CM_a2: float
+    CM_de: float
+    b1: float
+    b2: float
+    b3: float
+    b4: float
+    b5: float
+    b6: float
+    b7: float
+    b8: float
+
+
+@dataclass(frozen=True)
+class PlantParams:
+    """Constants of the rigid HFV model (MODEL.md table) and relative model perturbations.
+
+    Parameters
+    ----------
+    m : float
+        Mass per unit span [slug/ft].
+    Iyy : float
+        Pitch moment of inertia per unit span [slug ft^2/ft].
+    S : float
+        Reference area per unit span [ft^2/ft].
+    cbar : float
+        Mean aerodynamic chord [ft].
+    zT : float
+        Thrust moment arm [ft].
+    rho0 : float
+        Air density at the reference altitude ``h0_ref`` [slug/ft^3].
+    h0_ref : float
+        Reference altitude of the density law [ft] (not the initial altitude).
+    hs : float
+        Density scale height [ft].
+    g : float
+        Gravitational acceleration [ft/s^2].
+    CL_0, CL_a : float
+        Lift coefficient fit: ``C_L = CL_0 + CL_a alpha`` [1, 1/rad].
+    CD_0, CD_a, CD_a2 : float
+        Drag coefficient fit: ``C_D = CD_a2 alpha^2 + CD_a alpha + CD_0`` [1, 1/rad, 1/rad^2].
+    CM_0, CM_a, CM_a2, CM_de : float
+        Pitch moment coefficient fit:
+        ``C_M = CM_a2 alpha^2 + CM_a alpha + CM_0 + CM_de delta_e`` [1, 1/rad, 1/rad^2, 1/rad].
+    b1, b2, b3, b4, b5, b6, b7, b8 : float
+        Thrust fit coefficients [lbf/ft per rad^k, k = 3, 3, 2, 2, 1, 1, 0, 0].
+    dCL, dCD, dCM, dCMde, dT : float
+        Relative perturbations [1] (0 = nominal). ``dCL`` scales ``CL_0, CL_a``; ``dCD`` scales
+        ``CD_0, CD_a, CD_a2``; ``dCM`` scales ``CM_0, CM_a, CM_a2``; ``dCMde`` scales ``CM_de``;
+        ``dT`` scales ``b1 .. b8``. A coefficient ``c`` becomes ``c (1 + d)``.
+
+    Notes
+    -----
+    The instance is frozen: use :func:`dataclasses.replace` for a variant. The effective
+    coefficients are computed once per instance by :meth:`coefficients`.
+    """
+
+    m: float = 300.0
+    Iyy: float = 5.0e5
+    S: float = 17.0
+    cbar: float = 17.0
+    zT: float = 8.36
+    rho0: float = 6.7429e-5
+    h0_ref: float = 85000.0
+    hs: float = 21358.8
+    g: float = 32.174
+    CL_0: float = -1.8714e-2
+    CL_a: float = 4.6773
+    CD_0: float = 1.0131e-2
+    CD_a: float = -4.5315e-2
+    CD_a2: float = 5.8224
+    CM_0: float = 0.18979
+    CM_a: float = 2.1335
+    CM_a2: float = 6.2926
+    CM_de: float = -1.2897
+    b1: float = -3.7693e5
+    b2: float = -3.7225e4
+    b3: float = 2.6814e4
+    b4: float = -1.7277e4
+    b5: float = 3.5542e4
+    b6: float = -2.4216e3
+    b7: float = 6.3785e3
+    b8: float = -1.0090e2
+    dCL: float = 0.0
+    dCD: float = 0.0
+    dCM: float = 0.0
+    dCMde: float = 0.0
+    dT: float = 0.0
+
+    def __post_init__(self):
+        kL, kD, kM, kMde, kT = (1.0 + self.dCL, 1.0 + self.dCD, 1.0 + self.dCM,
+                                1.0 + self.dCMde, 1.0 + self.dT)
+        c = (
+            float(self.m), float(self.Iyy), float(self.S), float(self.cbar), float(self.zT),
+            float(self.rho0), float(self.h0_ref), float(self.hs), float(self.g),
+            self.CL_0 * kL, self.CL_a * kL,
+            self.CD_0 * kD, self.CD_a * kD, self.CD_a2 * kD,
+            self.CM_0 * kM, self.CM_a * kM, self.CM_a2 * kM,
+            self.CM_de * kMde,
+            self.b1 * kT, self.b2 * kT, self.b3 * kT, self.b4 * kT,
+            self.b5 * kT, self.b6 * kT, self.b7 * kT, self.b8 * kT,
+        )
+        # Derived data, not a dataclass field: kept out of repr, eq and replace().
+        object.__setattr__(self, "_coeffs", PlantCoeffs(*(float(x) for x in c)))
+
+    def coefficients(self) -> PlantCoeffs:
+        """Effective (perturbed) constants, computed once when the instance was made.
+
+        Returns
+        -------
+        PlantCoeffs
+            All constants with the relative perturbations applied.
+        """
+        return self._coeffs
+
+
+Params = Union[PlantParams, PlantCoeffs]
+
+NOMINAL = PlantParams()
+
+
+def _coeffs(p: Params) -> PlantCoeffs:
+    return p if isinstance(p, PlantCoeffs) else p.coefficients()
+
+
+def forces(V: float, h: float, alpha: float, delta_e: float, Phi: float,
+           p: Params = NOMINAL) -> Tuple[float, float, float, float, float]:
+    """Thrust, drag, lift, pitch moment and dynamic pressure.
+
+    Parameters
+    ----------
+    V : float
+        Velocity [ft/s].
+    h : float
+        Altitude [ft].
+    alpha : float
+        Angle of attack [rad].
+    delta_e : float
+        Elevator deflection [rad].
+    Phi : float
+        Fuel equivalence ratio [1].
+    p : PlantParams or PlantCoeffs
+        Plant constants (perturbations included).
+
+    Returns
+    -------
+    T : float
+        Thrust [lbf/ft].
+    D : float
+        Drag [lbf/ft].
+    L : float
+        Lift [lbf/ft].
+    Myy : float
+        Pitch moment about the centre of gravity [lbf ft/ft].
+    qbar : float
+        Dynamic pressure ``rho V^2/2`` [lbf/ft^2].
+    """
+    (m, Iyy, S, cbar, zT, rho0, h0r, hs, g, CL_0, CL_a, CD_0, CD_a, CD_a2,
+     CM_0, CM_a, CM_a2, CM_de, b1, b2, b3, b4, b5, b6, b7, b8) = _coeffs(p)
+    qbar = 0.5 * rho0 * math.exp(-(h - h0r) / hs) * V * V
+    qS = qbar * S
+    a2 = alpha * alpha
+    T = ((b1 * Phi + b2) * a2 * alpha + (b3 * Phi + b4) * a2
+         + (b5 * Phi + b6) * alpha + (b7 * Phi + b8))
+    D = qS * (CD_a2 * a2 + CD_a * alpha + CD_0)
+    L = qS * (CL_0 + CL_a * alpha)
+    Myy = zT * T + qS * cbar * (CM_a2 * a2 + CM_a * alpha + CM_0 + CM_de * delta_e)
+    return T, D, L, Myy, qbar
+
+
+def derivatives(state: Sequence[float], delta_e: float, Phi: float,
+                p: Params = NOMINAL) -> State:
+    """Right-hand side of equations (1)-(5).
+
+    Parameters
+    ----------
+    state : sequence of 5 floats
+        ``(V, h, alpha, gamma, q)``: velocity [ft/s], altitude [ft], angle of attack [rad],
+        flight-path angle [rad], pitch rate [rad/s].
+    delta_e : float
+        Elevator deflection [rad].
+    Phi : float
+        Fuel equivalence ratio [1].
+    p : PlantParams or PlantCoeffs
+        Plant constants (perturbations included).
+
+    Returns
+    -------
+    tuple of 5 floats
+        ``(Vdot, hdot, alphadot, gammadot, qdot)`` in ft/s^2, ft/s, rad/s, rad/s, rad/s^2.
+    """
+    V, h, alpha, gamma, q = state
+    (m, Iyy, S, cbar, zT, rho0, h0r, hs, g, CL_0, CL_a, CD_0, CD_a, CD_a2,
+     CM_0, CM_a, CM_a2, CM_de, b1, b2, b3, b4, b5, b6, b7, b8) = _coeffs(p)
+    qS = 0.5 * rho0 * math.exp(-(h - h0r) / hs) * V * V * S
+    a2 = alpha * alpha
+    T = ((b1 * Phi + b2) * a2 * alpha + (b3 * Phi + b4) * a2
+         + (b5 * Phi + b6) * alpha + (b7 * Phi + b8))
+    D = qS * (CD_a2 * a2 + CD_a * alpha + CD_0)
+    L = qS * (CL_0 + CL_a * alpha)
+    Myy = zT * T + qS * cbar * (CM_a2 * a2 + CM_a * alpha + CM_0 + CM_de * delta_e)
+    sa, ca = math.sin(alpha), math.cos(alpha)
+    sg, cg = math.sin(gamma), math.cos(gamma)
+    Vdot = (T * ca - D) / m - g * sg
+    hdot = V * sg
+    gammadot = (L + T * sa) / (m * V) - g * cg / V
+    return (Vdot, hdot, q - gammadot, gammadot, Myy / Iyy)
+
+
+def rk4_step(state: Sequence[float], delta_e: float, Phi: float, dt: float,
+             p: Params = NOMINAL) -> State:
+    """One classical fourth-order Runge-Kutta step with the inputs held.
+
+    Parameters
+    ----------
+    state : sequence of 5 floats
+        ``(V, h, alpha, gamma, q)`` at the start of the step [ft/s, ft, rad, rad, rad/s].
+    delta_e : float
+        Elevator deflection held over the step [rad].
+    Phi : float
+        Fuel equivalence ratio held over the step [1].
+    dt : float
+        Step length [s].
+    p : PlantParams or PlantCoeffs
+        Plant constants.
+
+    Returns
+    -------
+    tuple of 5 floats
+        State after ``dt`` seconds.
+    """
+    c = _coeffs(p)
+    x0, x1, x2, x3, x4 = state
+    h2 = 0.5 * dt
+    k1 = derivatives((x0, x1, x2, x3, x4), delta_e, Phi, c)
+    k2 = derivatives((x0 + h2 * k1[0], x1 + h2 * k1[1], x2 + h2 * k1[2], x3 + h2 * k1[3],
+                      x4 + h2 * k1[4]), delta_e, Phi, c)
+    k3 = derivatives((x0 + h2 * k2[0], x1 + h2 * k2[1], x2 + h2 * k2[2], x3 + h2 * k2[3],
+                      x4 + h2 * k2[4]), delta_e, Phi, c)
+    k4 = derivatives((x0 + dt * k3[0], x1 + dt * k3[1], x2 + dt * k3[2], x3 + dt * k3[3],
+                      x4 + dt * k3[4]), delta_e, Phi, c)
+    s = dt / 6.0
+    return (x0 + s * (k1[0] + 2.0 * (k2[0] + k3[0]) + k4[0]),
+            x1 + s * (k1[1] + 2.0 * (k2[1] + k3[1]) + k4[1]),
+            x2 + s * (k1[2] + 2.0 * (k2[2] + k3[2]) + k4[2]),
+            x3 + s * (k1[3] + 2.0 * (k2[3] + k3[3]) + k4[3]),
+            x4 + s * (k1[4] + 2.0 * (k2[4] + k3[4]) + k4[4]))
+
+
+def substeps(H: float, dt_max: float) -> int:
+    """Number of equal RK4 substeps used by :func:`integrate`: ``ceil(H/dt_max - 1e-9)``, at least 1.
+
+    Parameters
+    ----------
+    H : float
+        Horizon [s], > 0.
+    dt_max : float
+        Largest admissible substep [s], > 0.
+
+    Returns
+    -------
+    int
+        ``n`` such that ``H/n <= dt_max`` (up to a relative 1e-9 slack that keeps ``H = k dt_max``
+        from taking ``k + 1`` substeps because of rounding).
+    """
+    return max(1, math.ceil(H / dt_max - 1e-9))
+
+
+def integrate(state: Sequence[float], delta_e: float, Phi: float, H: float, dt_max: float,
+              p: Params = NOMINAL) -> State:
+    """Integrate over a horizon ``H`` with the inputs held (zero-order hold).
+
+    Takes ``n = substeps(H, dt_max)`` classical RK4 steps of exactly ``H/n``, so the result is the
+    state at ``t + H`` (no partial last step, no accumulated time).
+
+    Parameters
+    ----------
+    state : sequence of 5 floats
+        ``(V, h, alpha, gamma, q)`` at ``t`` [ft/s, ft, rad, rad, rad/s].
+    delta_e : float
+        Elevator deflection held over the horizon [rad].
+    Phi : float
+        Fuel equivalence ratio held over the horizon [1].
+    H : float
+        Horizon [s], > 0.
+    dt_max : float
+        Largest RK4 substep [s], > 0.
+    p : PlantParams or PlantCoeffs
+        Plant constants.
+
+    Returns
+    -------
+    tuple of 5 floats
+        State at ``t + H``.
+    """
+    c = _coeffs(p)
+    n = substeps(H, dt_max)
+    dt = H / n
+    x = tuple(float(v) for v in state)
+    for _ in range(n):
+        x = rk4_step(x, delta_e, Phi, dt, c)
+    return x
+
+
+def trim(V: float = V_CRUISE, h: float = H_CRUISE, p: Params = NOMINAL,
+         guess: Tuple[float, float, float] = (0.065, 0.28, 0.16)) -> Tuple[float, float, float]:
+    """Level-flight trim: ``gamma = q = 0`` and ``Vdot = gammadot = qdot = 0``.
+
+    Solves the three equations for ``(alpha, delta_e, Phi)`` with :func:`scipy.optimize.fsolve`
+    from ``guess`` (the default is near the cruise trim of MODEL.md), using the full model,
+    ``T sin(alpha)`` included.
+
+    Parameters
+    ----------
+    V : float
+        Velocity [ft/s].
+    h : float
+        Altitude [ft].
+    p : PlantParams or PlantCoeffs
+        Plant constants.
+    guess : tuple of 3 floats
+        Starting point ``(alpha [rad], delta_e [rad], Phi [1])``.
+
+    Returns
+    -------
+    alpha : float
+        Trim angle of attack [rad].
+    delta_e : float
+        Trim elevator deflection [rad].
+    Phi : float
+        Trim fuel equivalence ratio [1].
+
+    Raises
+    ------
+    RuntimeError
+        If the solver does not converge to a residual below 1e-9 (scaled).
+    """
+    from scipy.optimize import fsolve
+
+    c = _coeffs(p)
+    V, h = float(V), float(h)
+
+    def residual(z):
+        a, de, phi = (float(v) for v in z)
+        Vdot, _, _, gdot, qdot = derivatives((V, h, a, 0.0, 0.0), de, phi, c)
+        # Scale to comparable magnitudes: accelerations by g, rates by g/V.
+        return [Vdot / c.g, gdot * V / c.g, qdot * c.Iyy / (c.m * c.g * c.cbar)]
+
+    z, info, ier, msg = fsolve(residual, guess, full_output=True, xtol=1e-13)
+    if ier != 1 or max(abs(r) for r in residual(z)) > 1e-9:
+        raise RuntimeError(f"trim at V = {V} ft/s, h = {h} ft did not converge: {msg}")
+    return float(z[0]), float(z[1]), float(z[2])
