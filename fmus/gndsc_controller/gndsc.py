@@ -1,0 +1,366 @@
+"""Global neural dynamic surface control of the HFV attitude subsystem (Xu, Yang, Pan, 2015).
+
+Plain maths, no FMI. Section IV (indirect design, eqs. (23)-(41)) and Section V (direct design,
+eqs. (59)-(81)), the FPA command (7) with its derivative (10), the switching (17)-(18) and the
+third-order altitude prefilter of Section VI.
+
+Attitude states: x1 = gamma, x2 = theta = alpha + gamma, x3 = q; control u = delta_e.
+
+The controller is a sampled digital controller. :meth:`Gndsc.evaluate` gives the control law and
+the right-hand sides of every controller state at the current sample; :meth:`Gndsc.advance` moves
+the states over one sample time h with the measurement held: the prefilter and the first-order DSC
+filters (26), (32) by their exact zero-order-hold solutions, the integral of the altitude error and
+the adaptation laws by one explicit Euler step, the projection (16) by clipping to its bounds.
+
+The controller uses only its measurements (V, h, gamma, theta, q) and nominal constants of the
+model (MODEL.md, gap 5): the density law, S, cbar, m, Iyy and the nominal coefficients that enter
+theta_g1, theta_g3, the projection bounds of Wg1, Wg3 and the bounds f_iU.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields
+from typing import Callable, Dict, Optional, Tuple
+
+import numpy as np
+
+from fmus.common import prefilter
+from fmus.gndsc_controller.rbf import RbfGrid
+from fmus.gndsc_controller.switching import normalize, smooth_switch
+from fmus.hfv_plant.model import PlantParams
+
+INDIRECT, DIRECT = 1, 2
+
+
+@dataclass
+class GndscParams:
+    """Every gain and constant of Section VI, with the paper's values as defaults."""
+
+    design: int = INDIRECT          # 1: indirect (Section IV), 2: direct (Section V)
+    switching: bool = True          # False: m1 = m3 = 1 (conventional semiglobal neural DSC)
+    # altitude command: prefilter of Section VI and FPA command (7)
+    wn1: float = 0.5                # 1/s
+    wn2: float = 0.2                # 1/s
+    zeta: float = 0.7               # 1
+    kh: float = 0.5                 # 1/s
+    ki: float = 0.1                 # 1/s^2
+    # DSC filters (26), (32)
+    alpha2: float = 0.05            # s
+    alpha3: float = 0.05            # s
+    # switching (17)-(18) and robust terms (25), (38), (61), (79)
+    spread: float = 1.0
+    b_order: float = 2.0
+    r_i1: float = 0.1
+    r_i2: float = 1.0
+    w1: float = 2e-6
+    w3: float = 1e-3
+    # NN input windows ("normalization parameters")
+    x1_lo: float = -0.008
+    x1_hi: float = 0.008
+    x2_lo: float = 0.04
+    x2_hi: float = 0.09
+    x3_lo: float = -0.08
+    x3_hi: float = 0.08
+    xdot1d_lo: float = -0.01
+    xdot1d_hi: float = 0.01
+    xdot3d_lo: float = -0.01
+    xdot3d_hi: float = 0.01
+    # Example 1: indirect design
+    ind_k1: float = 2.0
+    ind_k2: float = 2.0
+    ind_k3: float = 5.0
+    ind_Gamma_f: float = 2.0        # Gamma_fi = 2 I
+    ind_gamma_g: float = 1e-6
+    ind_delta_f: float = 0.01
+    ind_delta_g: float = 0.02
+    ind_N1: int = 21                # nodes over x1
+    ind_N3_x1: int = 7              # N3 = 7 x 7 x 3 over (x1, x2, x3)
+    ind_N3_x2: int = 7
+    ind_N3_x3: int = 3
+    Wg_lo: float = 0.6              # projection window of Wg1, Wg3 as multiples of the nominal value
+    Wg_hi: float = 1.4
+    # Example 2: direct design
+    dir_k1: float = 20.0
+    dir_k2: float = 1.0
+    dir_k3: float = 5.0
+    dir_Gamma: float = 0.01         # Gamma_i = 0.01 I
+    dir_rho: float = 0.2
+    dir_delta_f: float = 20.0
+    dir_delta: float = 20.0
+    dir_N1_x1: int = 7              # N1 = 7 x 3 over (x1, xdot1d)
+    dir_N1_xdot1d: int = 3
+    dir_N3_x1: int = 7              # N3 = 7 x 7 x 3 x 3 over (x1, x2, x3, xdot3d)
+    dir_N3_x2: int = 7
+    dir_N3_x3: int = 3
+    dir_N3_xdot3d: int = 3
+    # RBF basis (13): widths in grid spacings of the normalized inputs (MODEL.md, gap 3)
+    rbf_width: float = 1.0
+    rbf_prefactor: bool = True      # the 1/(sqrt(2 pi) sigma) factor of (13)
+    # robust bounds f_iU (MODEL.md, gap 4): nominal magnitudes times a margin
+    fU_margin: float = 1.5
+    Phi_bound: float = 1.0          # largest fuel equivalence ratio assumed in the thrust bound
+
+    def problems(self) -> list:
+        """Impossible combinations, each naming the variables and the expected relation."""
+        out = []
+        if self.design not in (INDIRECT, DIRECT):
+            out.append(f"parameter design = {self.design}: expected 1 (indirect) or 2 (direct)")
+        if not self.r_i1 < self.r_i2:
+            out.append(f"parameters r_i1 = {self.r_i1}, r_i2 = {self.r_i2}: expected 0 < r_i1 < r_i2")
+        for w in ("x1", "x2", "x3", "xdot1d", "xdot3d"):
+            lo, hi = getattr(self, w + "_lo"), getattr(self, w + "_hi")
+            if not lo < hi:
+                out.append(f"parameters {w}_lo = {lo}, {w}_hi = {hi}: expected {w}_lo < {w}_hi")
+        if not self.Wg_lo < self.Wg_hi:
+            out.append(f"parameters Wg_lo = {self.Wg_lo}, Wg_hi = {self.Wg_hi}: expected Wg_lo < Wg_hi")
+        return out
+
+
+@dataclass
+class Measurement:
+    V: float      # ft/s
+    h: float      # ft
+    gamma: float  # rad
+    theta: float  # rad
+    q: float      # rad/s
+    h_cmd: float  # ft
+
+
+@dataclass
+class Evaluation:
+    """The control law at one sample, with every intermediate signal and state derivative."""
+
+    delta_e: float
+    h_r: float
+    e_h: float
+    gamma_d: float
+    gammadot_d: float
+    x1t: float
+    x2c: float
+    x2t: float
+    x3c: float
+    x3t: float
+    xdot2d: float
+    xdot3d: float
+    m1: float
+    m3: float
+    u1N: float
+    u3N: float
+    u1r: float
+    u3r: float
+    dw1: np.ndarray = field(repr=False)
+    dw3: np.ndarray = field(repr=False)
+    dWg1: float = 0.0
+    dWg3: float = 0.0
+    dth1: float = 0.0
+    dth3: float = 0.0
+
+
+class Gndsc:
+    """Global neural DSC for one parameter set.
+
+    The controller state is one flat vector (so an FMU can save and restore it in one copy):
+    ``[h_r, hdot_r, hddot_r, int_e_h, x2d, x3d, Wg1_hat, Wg3_hat, vartheta1, vartheta3, w1..., w3...]``
+    where w1, w3 are the NN weights of steps 1 and 3 (omega_f1, omega_f3 for the indirect design,
+    omega_1, omega_3 for the direct one).
+    """
+
+    R, IH, X2D, X3D, WG1, WG3, TH1, TH3, W = slice(0, 3), 3, 4, 5, 6, 7, 8, 9, 10
+
+    def __init__(self, params: GndscParams, plant: Optional[PlantParams] = None,
+                 switch: Callable[[float], float] = None):
+        self.p = params
+        self.plant = plant or PlantParams()
+        self.B = switch or (lambda x: smooth_switch(x, params.r_i1, params.r_i2, params.spread, params.b_order))
+        pp = self.plant
+        if params.design == INDIRECT:
+            self.nn1 = RbfGrid([params.ind_N1], params.rbf_width, params.rbf_prefactor)
+            self.nn3 = RbfGrid([params.ind_N3_x1, params.ind_N3_x2, params.ind_N3_x3],
+                               params.rbf_width, params.rbf_prefactor)
+            self.k = (params.ind_k1, params.ind_k2, params.ind_k3)
+        else:
+            self.nn1 = RbfGrid([params.dir_N1_x1, params.dir_N1_xdot1d], params.rbf_width, params.rbf_prefactor)
+            self.nn3 = RbfGrid([params.dir_N3_x1, params.dir_N3_x2, params.dir_N3_x3, params.dir_N3_xdot3d],
+                               params.rbf_width, params.rbf_prefactor)
+            self.k = (params.dir_k1, params.dir_k2, params.dir_k3)
+        self.size = self.W + self.nn1.size + self.nn3.size
+        # Remark 2: nominal Wg1 = CL_a/m, Wg3 = cbar*CM_de/Iyy (negative); projection windows
+        self.Wg1_nom = pp.CL_a / pp.m
+        self.Wg3_nom = pp.cbar * pp.CM_de / pp.Iyy
+        self.Wg1_bounds = tuple(sorted((params.Wg_lo * self.Wg1_nom, params.Wg_hi * self.Wg1_nom)))
+        self.Wg3_bounds = tuple(sorted((params.Wg_lo * self.Wg3_nom, params.Wg_hi * self.Wg3_nom)))
+
+    # ---- pieces -------------------------------------------------------------------------------
+    def qbar(self, V: float, h: float) -> float:
+        pp = self.plant
+        return 0.5 * pp.rho0 * math.exp(-(h - pp.h0_ref) / pp.hs) * V * V
+
+    def f1U(self, V: float, qbar: float, gamma: float) -> float:
+        """Bound of |f1| (Assumption 3) from the nominal model: f1 = (L0 - L_a*gamma)/(mV) - g cos(gamma)/V,
+        plus the neglected T sin(alpha)/(mV), times the margin."""
+        pp = self.plant
+        lift = qbar * pp.S * (abs(pp.CL_0) + abs(pp.CL_a) * abs(gamma))
+        return self.p.fU_margin * (lift / (pp.m * V) + pp.g / V)
+
+    def thrust_bound(self, alpha: float) -> float:
+        pp, P = self.plant, self.p.Phi_bound
+        a = abs(alpha)
+        b = (pp.b1, pp.b2, pp.b3, pp.b4, pp.b5, pp.b6, pp.b7, pp.b8)
+        return ((abs(b[0]) * P + abs(b[1])) * a ** 3 + (abs(b[2]) * P + abs(b[3])) * a ** 2
+                + (abs(b[4]) * P + abs(b[5])) * a + (abs(b[6]) * P + abs(b[7])))
+
+    def f3U(self, qbar: float, alpha: float) -> float:
+        """Bound of |f3| = |MT + M0(alpha)|/Iyy from the nominal model, times the margin."""
+        pp = self.plant
+        a = abs(alpha)
+        m0 = qbar * pp.S * pp.cbar * (abs(pp.CM_a2) * a * a + abs(pp.CM_a) * a + abs(pp.CM_0))
+        return self.p.fU_margin * (abs(pp.zT) * self.thrust_bound(alpha) + m0) / pp.Iyy
+
+    def m(self, *xbar: float) -> float:
+        """Switching signal: product of B over the normalized NN inputs (17); 1 without switching."""
+        if not self.p.switching:
+            return 1.0
+        out = 1.0
+        for x in xbar:
+            out *= self.B(x)
+        return out
+
+    # ---- state ----------------------------------------------------------------------------------
+    def start(self, y: Measurement) -> np.ndarray:
+        """Initial state: prefilter at the measured altitude, weights at 0, Wg at their nominal
+        values, vartheta(0) = 0, and the DSC filters x2d(0) = x2c(0), x3d(0) = x3c(0)."""
+        s = np.zeros(self.size)
+        s[self.R] = (y.h, 0.0, 0.0)
+        s[self.WG1] = self.Wg1_nom
+        s[self.WG3] = self.Wg3_nom
+        s[self.X2D] = self.evaluate(s, y).x2c
+        s[self.X3D] = self.evaluate(s, y).x3c
+        return s
+
+    def evaluate(self, s: np.ndarray, y: Measurement) -> Evaluation:
+        p = self.p
+        k1, k2, k3 = self.k
+        h_r, hdot_r, hddot_r = float(s[0]), float(s[1]), float(s[2])
+        V = y.V
+        qbar = self.qbar(V, y.h)
+        # FPA command (7) and its derivative (10)
+        e_h = y.h - h_r
+        gamma_d = (-p.kh * e_h - p.ki * float(s[self.IH]) + hdot_r) / V
+        gammadot_d = (-p.ki * e_h - p.kh * (V * math.sin(y.gamma) - hdot_r) + hddot_r) / V
+        x1, x2, x3 = y.gamma, y.theta, y.q
+        xb1 = normalize(x1, p.x1_lo, p.x1_hi)
+        xb2 = normalize(x2, p.x2_lo, p.x2_hi)
+        xb3 = normalize(x3, p.x3_lo, p.x3_hi)
+        x1t = x1 - gamma_d
+        x2d, x3d = float(s[self.X2D]), float(s[self.X3D])
+        n1 = self.nn1.size
+        w1 = s[self.W:self.W + n1]
+        w3 = s[self.W + n1:]
+        alpha = x2 - x1
+        f1U = self.f1U(V, qbar, x1)
+        f3U = self.f3U(qbar, alpha)
+
+        if p.design == INDIRECT:
+            # Step 1: (23)-(25), adaptation (28)-(29)
+            m1 = self.m(xb1)
+            th1 = self.nn1([xb1])
+            u1N = float(w1 @ th1)
+            u1r = f1U * math.tanh(x1t * f1U / p.w1)
+            theta_g1 = qbar * self.plant.S / V
+            g1_hat = float(s[self.WG1]) * theta_g1
+            x2c = (-k1 * x1t + gammadot_d - m1 * u1N - (1.0 - m1) * u1r) / g1_hat
+            dw1 = p.ind_Gamma_f * (th1 * (x1t * m1) - p.ind_delta_f * w1)
+            dWg1 = p.ind_gamma_g * (theta_g1 * x1t * x2c - p.ind_delta_g * float(s[self.WG1]))
+            # Step 2: (31)
+            xdot2d = (x2c - x2d) / p.alpha2
+            x2t = x2 - x2d
+            x3c = -k2 * x2t + xdot2d
+            # Step 3: (36)-(38), adaptation (40)-(41)
+            xdot3d = (x3c - x3d) / p.alpha3
+            x3t = x3 - x3d
+            m3 = self.m(xb1, xb2, xb3)
+            th3 = self.nn3([xb1, xb2, xb3])
+            u3N = float(w3 @ th3)
+            u3r = f3U * math.tanh(x3t * f3U / p.w3)
+            theta_g3 = qbar * self.plant.S
+            g3_hat = float(s[self.WG3]) * theta_g3
+            u = (-k3 * x3t + xdot3d - m3 * u3N - (1.0 - m3) * u3r) / g3_hat
+            dw3 = p.ind_Gamma_f * (th3 * (x3t * m3) - p.ind_delta_f * w3)
+            dWg3 = p.ind_gamma_g * (theta_g3 * x3t * u - p.ind_delta_g * float(s[self.WG3]))
+            dth1 = dth3 = 0.0
+        else:
+            # Step 1: (59)-(61), adaptation (64)-(65)
+            xb1d = normalize(gammadot_d, p.xdot1d_lo, p.xdot1d_hi)
+            m1 = self.m(xb1, xb1d)
+            th1 = self.nn1([xb1, xb1d])
+            u1N = float(w1 @ th1)
+            H1 = f1U + abs(gammadot_d)
+            chi1 = H1 * x1t
+            t1 = math.tanh(chi1 / p.w1)
+            u1r = float(s[self.TH1]) * H1 * t1
+            x2c = -k1 * x1t - m1 * u1N - (1.0 - m1) * u1r
+            dw1 = p.dir_Gamma * (th1 * (m1 * x1t) - p.dir_delta_f * w1)
+            dth1 = p.dir_rho * ((1.0 - m1) * chi1 * t1 - p.dir_delta * float(s[self.TH1]))
+            # Step 2: (69)
+            xdot2d = (x2c - x2d) / p.alpha2
+            x2t = x2 - x2d
+            x3c = -k2 * x2t + xdot2d - x1t
+            # Step 3: (77)-(79), adaptation (80)-(81)
+            xdot3d = (x3c - x3d) / p.alpha3
+            x3t = x3 - x3d
+            xb3d = normalize(xdot3d, p.xdot3d_lo, p.xdot3d_hi)
+            m3 = self.m(xb1, xb2, xb3, xb3d)
+            th3 = self.nn3([xb1, xb2, xb3, xb3d])
+            u3N = float(w3 @ th3)
+            H3 = f3U + abs(xdot3d)
+            chi3 = H3 * x3t
+            t3 = math.tanh(chi3 / p.w3)
+            u3r = float(s[self.TH3]) * H3 * t3
+            u = k3 * x3t + x2t - m3 * u3N + (1.0 - m3) * u3r
+            dw3 = -p.dir_Gamma * (th3 * (m3 * x3t) + p.dir_delta_f * w3)
+            dth3 = p.dir_rho * ((1.0 - m3) * chi3 * t3 - p.dir_delta * float(s[self.TH3]))
+            dWg1 = dWg3 = 0.0
+
+        return Evaluation(delta_e=u, h_r=h_r, e_h=e_h, gamma_d=gamma_d, gammadot_d=gammadot_d,
+                          x1t=x1t, x2c=x2c, x2t=x2t, x3c=x3c, x3t=x3t, xdot2d=xdot2d, xdot3d=xdot3d,
+                          m1=m1, m3=m3, u1N=u1N, u3N=u3N, u1r=u1r, u3r=u3r,
+                          dw1=dw1, dw3=dw3, dWg1=dWg1, dWg3=dWg3, dth1=dth1, dth3=dth3)
+
+    def advance(self, s: np.ndarray, ev: Evaluation, y: Measurement, h: float) -> np.ndarray:
+        """State after one sample time h with the measurement y held."""
+        p = self.p
+        n = s.copy()
+        n[self.R] = prefilter.step(s[self.R], y.h_cmd, h, p.wn1, p.wn2, p.zeta)
+        n[self.IH] = s[self.IH] + h * ev.e_h
+        n[self.X2D] = ev.x2c + (s[self.X2D] - ev.x2c) * math.exp(-h / p.alpha2)
+        n[self.X3D] = ev.x3c + (s[self.X3D] - ev.x3c) * math.exp(-h / p.alpha3)
+        n1 = self.nn1.size
+        n[self.W:self.W + n1] += h * ev.dw1
+        n[self.W + n1:] += h * ev.dw3
+        if p.design == INDIRECT:
+            n[self.WG1] = project(s[self.WG1], ev.dWg1, h, *self.Wg1_bounds)
+            n[self.WG3] = project(s[self.WG3], ev.dWg3, h, *self.Wg3_bounds)
+        else:
+            n[self.TH1] = s[self.TH1] + h * ev.dth1
+            n[self.TH3] = s[self.TH3] + h * ev.dth3
+        return n
+
+    def norms(self, s: np.ndarray) -> Tuple[float, float]:
+        n1 = self.nn1.size
+        return float(np.linalg.norm(s[self.W:self.W + n1])), float(np.linalg.norm(s[self.W + n1:]))
+
+
+def proj(p_hat: float, tau: float, lo: float, hi: float) -> float:
+    """Projection (16): tau inside [lo, hi] or pointing inwards at a bound, else 0."""
+    if lo < p_hat < hi or (p_hat <= lo and tau >= 0.0) or (p_hat >= hi and tau <= 0.0):
+        return tau
+    return 0.0
+
+
+def project(p_hat: float, tau: float, h: float, lo: float, hi: float) -> float:
+    """One Euler step of p_hat' = Proj(tau), kept in [lo, hi] (the sampled form of (16))."""
+    return min(max(p_hat + h * proj(p_hat, tau, lo, hi), lo), hi)
+
+
+def param_names() -> list:
+    return [f.name for f in fields(GndscParams)]

@@ -1,0 +1,30 @@
+"""Smooth switching of Definition 2, eqs. (17)-(18), as read in ../shared/MODEL.md (gap 1).
+
+    B(x) = 1                                                   |x| <= r1
+         = exp(-(x^2 - r1^2)^b / (spread * (r2^2 - x^2)^b))     r1 < |x| < r2
+         = 0                                                   |x| >= r2
+
+x is the state mapped to its NN window (gap 2): xbar = (2x - (lo + hi)) / (hi - lo), so |xbar| <= 1
+is the NN grid. B is C^(b-1) at r1 and C^infinity at r2. The function is replaceable: the
+controller takes any callable B(xbar) -> [0, 1].
+"""
+from __future__ import annotations
+
+import math
+
+
+def normalize(x: float, lo: float, hi: float) -> float:
+    """Map x to the window [lo, hi] -> [-1, 1]."""
+    return (2.0 * x - (lo + hi)) / (hi - lo)
+
+
+def smooth_switch(x: float, r1: float = 0.1, r2: float = 1.0, spread: float = 1.0, b: float = 2.0) -> float:
+    """B(x) of (18): 1 inside r1, 0 outside r2, a smooth bump in between."""
+    ax = abs(x)
+    if ax <= r1:
+        return 1.0
+    if ax >= r2:
+        return 0.0
+    num = (x * x - r1 * r1) ** b
+    den = spread * (r2 * r2 - x * x) ** b
+    return math.exp(-num / den)
