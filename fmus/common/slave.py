@@ -97,6 +97,7 @@ class CoSimSlave(Fmi2Slave):
         self._dirty = True
         self._initialized = False
         self._stepped = False
+        self._eval_problem: Optional[str] = None
         self.time = 0.0
         self._vr_by_name: Dict[str, int] = {}
 
@@ -221,7 +222,13 @@ class CoSimSlave(Fmi2Slave):
             if self._param_problems:
                 return
             self.initialize()
-        self.update_outputs()
+        try:
+            self.update_outputs()
+        except (ArithmeticError, ValueError) as e:
+            self._eval_problem = f"outputs cannot be evaluated at t = {self.time} s: {e}"
+            self.log(self._eval_problem, status=Fmi2Status.error)
+            return
+        self._eval_problem = None
         self._dirty = False
 
     def get_real(self, vrs):
@@ -242,6 +249,8 @@ class CoSimSlave(Fmi2Slave):
         if not math.isfinite(current_time):
             return self._refuse(f"currentCommunicationPoint = {current_time}: expected a finite value")
         self._refresh()
+        if self._eval_problem:
+            return self._refuse(self._eval_problem)
         saved = self._get_fmu_state()
         err = self.advance(current_time, step_size)
         if err is None:
@@ -287,6 +296,7 @@ class CoSimSlave(Fmi2Slave):
             setattr(self, a, np.array(value, dtype=float) if a in arrays else copy.deepcopy(value))
         self._bad_inputs = dict(state.get("__bad_inputs__", {}))
         self._param_problems = list(state.get("__param_problems__", []))
+        self._dirty = True  # outputs are recomputed from the restored inputs and states
 
     # ---- model description -----------------------------------------------------------------
     def to_xml(self, model_options: Dict[str, str] = dict()):

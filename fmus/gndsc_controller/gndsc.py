@@ -95,7 +95,7 @@ class GndscParams:
     dir_N3_xdot3d: int = 3
     # RBF basis (13): widths in grid spacings of the normalized inputs (MODEL.md, gap 3)
     rbf_width: float = 1.0
-    rbf_prefactor: bool = True      # the 1/(sqrt(2 pi) sigma) factor of (13)
+    rbf_prefactor: bool = False     # the 1/(sqrt(2 pi) sigma) factor of (13): off, see README
     # robust bounds f_iU (MODEL.md, gap 4): nominal magnitudes times a margin
     fU_margin: float = 1.5
     Phi_bound: float = 1.0          # largest fuel equivalence ratio assumed in the thrust bound

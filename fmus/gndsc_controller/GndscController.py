@@ -1,0 +1,178 @@
+"""GndscController FMU: the attitude global neural DSC of Xu, Yang, Pan (TNNLS 2015).
+
+A thin variable map over :mod:`fmus.gndsc_controller.gndsc`. A sampled digital controller: the
+outputs at a communication point are the control law evaluated on the current inputs and internal
+states (direct feedthrough, declared in the model structure); ``doStep`` then advances the internal
+states over the step with the inputs held.
+"""
+import dataclasses
+
+import numpy as np
+
+from fmus.common.slave import Bound, CoSimSlave, NONNEGATIVE, POSITIVE
+from fmus.gndsc_controller.gndsc import Gndsc, GndscParams, Measurement
+
+_INT1 = Bound(1, None)
+
+#: name -> (unit, description, bound) of every parameter; defaults come from GndscParams.
+PARAMETERS = {
+    "design": (None, "1: indirect design (Section IV), 2: direct design (Section V)", Bound(1, 2)),
+    "switching": (None, "smooth switching (17)-(18); false gives m1 = m3 = 1 (semiglobal neural DSC)", None),
+    "wn1": ("1/s", "altitude prefilter real pole omega_n1", POSITIVE),
+    "wn2": ("1/s", "altitude prefilter natural frequency omega_n2", POSITIVE),
+    "zeta": ("1", "altitude prefilter damping epsilon_c", POSITIVE),
+    "kh": ("1/s", "FPA command gain k_h of (7)", POSITIVE),
+    "ki": ("1/s2", "FPA command integral gain k_i of (7)", POSITIVE),
+    "alpha2": ("s", "DSC filter time constant alpha_2 of (26)/(62)", POSITIVE),
+    "alpha3": ("s", "DSC filter time constant alpha_3 of (32)/(70)", POSITIVE),
+    "spread": ("1", "spread of the switching function B_k (18)", POSITIVE),
+    "b_order": ("1", "order b of the switching function B_k (18)", Bound(1.0, None)),
+    "r_i1": ("1", "inner radius r_i1 of B_k in normalized window units (< r_i2)", POSITIVE),
+    "r_i2": ("1", "outer radius r_i2 of B_k in normalized window units", POSITIVE),
+    "w1": ("1", "robust term parameter w_1 of (25)/(61)", POSITIVE),
+    "w3": ("1", "robust term parameter w_3 of (38)/(79)", POSITIVE),
+    "x1_lo": ("rad", "NN window of x1 = gamma, lower end", None),
+    "x1_hi": ("rad", "NN window of x1 = gamma, upper end", None),
+    "x2_lo": ("rad", "NN window of x2 = theta, lower end", None),
+    "x2_hi": ("rad", "NN window of x2 = theta, upper end", None),
+    "x3_lo": ("rad/s", "NN window of x3 = q, lower end", None),
+    "x3_hi": ("rad/s", "NN window of x3 = q, upper end", None),
+    "xdot1d_lo": ("rad/s", "NN window of xdot_1d (direct design), lower end", None),
+    "xdot1d_hi": ("rad/s", "NN window of xdot_1d (direct design), upper end", None),
+    "xdot3d_lo": ("rad/s2", "NN window of xdot_3d (direct design), lower end", None),
+    "xdot3d_hi": ("rad/s2", "NN window of xdot_3d (direct design), upper end", None),
+    "ind_k1": ("1/s", "indirect: gain k_1 of (23)", POSITIVE),
+    "ind_k2": ("1/s", "indirect: gain k_2 of (31)", POSITIVE),
+    "ind_k3": ("1/s", "indirect: gain k_3 of (36)", POSITIVE),
+    "ind_Gamma_f": ("1", "indirect: adaptation gain Gamma_fi (times I) of (28)/(40)", POSITIVE),
+    "ind_gamma_g": ("1", "indirect: adaptation gain gamma_gi of (29)/(41)", POSITIVE),
+    "ind_delta_f": ("1", "indirect: leakage delta_fi of (28)/(40)", POSITIVE),
+    "ind_delta_g": ("1", "indirect: leakage delta_gi of (29)/(41)", POSITIVE),
+    "ind_N1": (None, "indirect: RBF nodes over x1 (N1)", _INT1),
+    "ind_N3_x1": (None, "indirect: RBF nodes of N3 along x1", _INT1),
+    "ind_N3_x2": (None, "indirect: RBF nodes of N3 along x2", _INT1),
+    "ind_N3_x3": (None, "indirect: RBF nodes of N3 along x3", _INT1),
+    "Wg_lo": ("1", "indirect: projection window of Wg1, Wg3, lower factor of the nominal value", POSITIVE),
+    "Wg_hi": ("1", "indirect: projection window of Wg1, Wg3, upper factor of the nominal value", POSITIVE),
+    "dir_k1": ("1/s", "direct: gain k_1 of (59)", POSITIVE),
+    "dir_k2": ("1/s", "direct: gain k_2 of (69)", POSITIVE),
+    "dir_k3": ("1", "direct: gain k_3 of (77)", POSITIVE),
+    "dir_Gamma": ("1", "direct: adaptation gain Gamma_i (times I) of (64)/(80)", POSITIVE),
+    "dir_rho": ("1", "direct: adaptation gain rho_i of (65)/(81)", POSITIVE),
+    "dir_delta_f": ("1", "direct: leakage delta_fi of (64)/(80)", POSITIVE),
+    "dir_delta": ("1", "direct: leakage delta_i of (65)/(81)", POSITIVE),
+    "dir_N1_x1": (None, "direct: RBF nodes of N1 along x1", _INT1),
+    "dir_N1_xdot1d": (None, "direct: RBF nodes of N1 along xdot_1d", _INT1),
+    "dir_N3_x1": (None, "direct: RBF nodes of N3 along x1", _INT1),
+    "dir_N3_x2": (None, "direct: RBF nodes of N3 along x2", _INT1),
+    "dir_N3_x3": (None, "direct: RBF nodes of N3 along x3", _INT1),
+    "dir_N3_xdot3d": (None, "direct: RBF nodes of N3 along xdot_3d", _INT1),
+    "rbf_width": ("1", "RBF width sigma in grid spacings of the normalized inputs", POSITIVE),
+    "rbf_prefactor": (None, "apply the 1/(sqrt(2 pi) sigma) factor of (13) to the RBF basis", None),
+    "fU_margin": ("1", "margin on the nominal-model bounds f_1U, f_3U (Assumption 3)", POSITIVE),
+    "Phi_bound": ("1", "largest Phi assumed in the thrust part of f_3U", NONNEGATIVE),
+}
+
+INPUTS = ("V", "h", "gamma", "theta", "q")
+#: output -> (unit, description, inputs it depends on directly, is a state)
+OUTPUTS = {
+    "delta_e": ("rad", "elevator deflection command delta_e (36)/(77)", INPUTS, False),
+    "h_r": ("ft", "prefiltered altitude reference h_r", (), True),
+    "e_h": ("ft", "altitude tracking error h - h_r", ("h",), False),
+    "gamma_d": ("rad", "FPA command gamma_d (7)", ("V", "h"), False),
+    "gammadot_d": ("rad/s", "FPA command derivative (10)", ("V", "h", "gamma"), False),
+    "x2c": ("rad", "virtual control x_2c (23)/(59)", ("V", "h", "gamma"), False),
+    "x2d": ("rad", "DSC filter state x_2d", (), True),
+    "x3c": ("rad/s", "virtual control x_3c (31)/(69)", ("V", "h", "gamma", "theta"), False),
+    "x3d": ("rad/s", "DSC filter state x_3d", (), True),
+    "m1": ("1", "switching signal m_1", ("V", "h", "gamma"), False),
+    "m3": ("1", "switching signal m_3", INPUTS, False),
+    "u1N": ("1", "NN term u_1N (24)/(60)", ("V", "h", "gamma"), False),
+    "u3N": ("1", "NN term u_3N (37)/(78)", INPUTS, False),
+    "u1r": ("1", "robust term u_1r (25)/(61)", ("V", "h", "gamma"), False),
+    "u3r": ("1", "robust term u_3r (38)/(79)", INPUTS, False),
+    "norm_w1": ("1", "norm of the step-1 NN weights (omega_f1 or omega_1)", (), True),
+    "norm_w3": ("1", "norm of the step-3 NN weights (omega_f3 or omega_3)", (), True),
+    "Wg1_hat": ("1", "estimate of Wg1 = CL_a/m (indirect) [1/(rad slug/ft)]", (), True),
+    "Wg3_hat": ("1", "estimate of Wg3 = cbar CM_de/Iyy (indirect) [1/(rad slug ft)]", (), True),
+    "vartheta1": ("1", "robust gain estimate vartheta_1 (direct)", (), True),
+    "vartheta3": ("1", "robust gain estimate vartheta_3 (direct)", (), True),
+}
+
+
+class GndscController(CoSimSlave):
+    description = ("Global neural dynamic surface controller of the HFV attitude (Xu, Yang, Pan, "
+                   "TNNLS 26(10), 2015): indirect (Section IV) and direct (Section V) designs")
+    hidden_state = ("xc",)
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        for name, unit, desc in (("V", "ft/s", "measured velocity V"), ("h", "ft", "measured altitude h"),
+                                 ("gamma", "rad", "measured flight-path angle x1 = gamma"),
+                                 ("theta", "rad", "measured pitch angle x2 = theta"),
+                                 ("q", "rad/s", "measured pitch rate x3 = q")):
+            self.real(name, "input", {"V": 7850.0, "h": 86000.0, "theta": 0.0610865238198}.get(name, 0.0),
+                      unit, desc)
+        self.real("h_cmd", "input", 87000.0, "ft", "altitude command h_c (step)")
+        for name, (unit, desc, deps, is_state) in OUTPUTS.items():
+            self.real(name, "output", 0.0, unit, desc, depends_on=list(deps),
+                      init_depends_on=list(INPUTS) if is_state else [])
+        defaults = GndscParams()
+        for f in dataclasses.fields(GndscParams):
+            unit, desc, bound = PARAMETERS[f.name]
+            value = getattr(defaults, f.name)
+            if isinstance(value, bool):
+                self.boolean(f.name, value, desc)
+            elif isinstance(value, int):
+                self.integer(f.name, value, desc, bound)
+            else:
+                self.real(f.name, "parameter", value, unit, desc, bound)
+        self.xc = np.zeros(0)
+        self._core = None
+        self._core_key = None
+
+    def _params(self) -> GndscParams:
+        return GndscParams(**{f.name: getattr(self, f.name) for f in dataclasses.fields(GndscParams)})
+
+    def check_parameters(self):
+        return self._params().problems()
+
+    def core(self) -> Gndsc:
+        """The control law for the current parameters (fixed after initialization)."""
+        if self._core is None or not self._stepped:
+            p = self._params()
+            key = dataclasses.astuple(p)
+            if key != self._core_key:
+                self._core, self._core_key = Gndsc(p), key
+        return self._core
+
+    def _measurement(self) -> Measurement:
+        return Measurement(self.V, self.h, self.gamma, self.theta, self.q, self.h_cmd)
+
+    def initialize(self):
+        self.xc = self.core().start(self._measurement())
+
+    def update_outputs(self):
+        c = self.core()
+        y = self._measurement()
+        ev = c.evaluate(self.xc, y)
+        self._ev = ev
+        for name in OUTPUTS:
+            if hasattr(ev, name):
+                setattr(self, name, float(getattr(ev, name)))
+        self.x2d = float(self.xc[c.X2D])
+        self.x3d = float(self.xc[c.X3D])
+        self.norm_w1, self.norm_w3 = c.norms(self.xc)
+        indirect = c.p.design == 1
+        self.Wg1_hat = float(self.xc[c.WG1]) if indirect else 0.0
+        self.Wg3_hat = float(self.xc[c.WG3]) if indirect else 0.0
+        self.vartheta1 = 0.0 if indirect else float(self.xc[c.TH1])
+        self.vartheta3 = 0.0 if indirect else float(self.xc[c.TH3])
+
+    def advance(self, t, h):
+        c = self.core()
+        xc = c.advance(self.xc, self._ev, self._measurement(), h)
+        if not np.all(np.isfinite(xc)):
+            return "a controller state became non-finite"
+        self.xc = xc
+        return None
