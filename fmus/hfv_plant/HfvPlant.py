@@ -45,16 +45,16 @@ class HfvPlant(CoSimSlave):
         # diagnostic outputs at the current state and inputs
         lim_de = ["limits", "delta_e_min", "delta_e_max"]
         lim_phi = ["limits", "Phi_min", "Phi_max"]
-        self.real("T", "output", 0.0, None, "thrust T [lbf/ft]", depends_on=["Phi"],
+        self.real("T", "output", 0.0, "lbf/ft", "thrust T (per unit span)", depends_on=["Phi"],
                   init_depends_on=["alpha0", "dT"] + lim_phi)
-        self.real("D", "output", 0.0, None, "drag D [lbf/ft]", depends_on=[],
+        self.real("D", "output", 0.0, "lbf/ft", "drag D (per unit span)", depends_on=[],
                   init_depends_on=["V0", "h0", "alpha0", "dCD"])
-        self.real("L", "output", 0.0, None, "lift L [lbf/ft]", depends_on=[],
+        self.real("L", "output", 0.0, "lbf/ft", "lift L (per unit span)", depends_on=[],
                   init_depends_on=["V0", "h0", "alpha0", "dCL"])
-        self.real("Myy", "output", 0.0, None, "pitch moment M_yy [lbf ft/ft]",
+        self.real("Myy", "output", 0.0, "lbf", "pitch moment M_yy (lbf ft per ft of span)",
                   depends_on=["delta_e", "Phi"],
                   init_depends_on=["V0", "h0", "alpha0", "dT", "dCM", "dCMde"] + lim_de + lim_phi[1:])
-        self.real("qbar", "output", 0.0, None, "dynamic pressure qbar [lbf/ft^2]", depends_on=[],
+        self.real("qbar", "output", 0.0, "lbf/ft2", "dynamic pressure qbar", depends_on=[],
                   init_depends_on=["V0", "h0"])
         # initial state
         self.real("V0", "parameter", V_CRUISE, "ft/s", "initial velocity V(0)", POSITIVE)
