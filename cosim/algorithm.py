@@ -1,0 +1,304 @@
+"""Stepping algorithm: the step schedule and the transfer of connected values.
+
+The algorithm knows slaves only through a small interface (:class:`Slave`): batched ``get`` and
+``set`` of Real outputs/inputs by position, ``do_step``, and the declared output dependencies. It
+works the same on FMUs (cosim.execution) and on plain-Python mock slaves (the tests).
+
+Time is the integer base-step counter ``n``; the time of point ``n`` is ``start + n*h``. A slave
+with decimation ``d`` steps at the points where ``n % d == 0`` by ``d*h`` (the last step of a run
+is cut at the stop point). Its inputs are set and its outputs read only at its own points, so
+every slave sees a zero-order hold of the others sampled at its own rate (libcosim's decimation).
+
+Schemes, at each communication point ``n`` of the slaves active at ``n``:
+
+* ``jacobi``: read every output, then set every input, then all step from the same time. An
+  output with direct feedthrough is read before its inputs were updated: one extra step of delay
+  on every link through it.
+* ``gauss-seidel``: in a stated order, each slave gets its inputs from the latest values (those
+  its predecessors just computed), steps, and its outputs are read.
+* ``dependency`` (default): values move in the order of the declared output dependencies. An
+  output with direct feedthrough is read only after the inputs it depends on were set; outputs
+  without feedthrough first. A sampled controller acts on the current measurement with no extra
+  delay. A cycle of feedthrough (a real algebraic loop) is refused at setup.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import Enum
+from typing import Dict, List, NamedTuple, Optional, Protocol, Sequence, Tuple
+
+import numpy as np
+
+from cosim.errors import CosimError
+
+
+class Scheme(str, Enum):
+    JACOBI = "jacobi"
+    GAUSS_SEIDEL = "gauss-seidel"
+    DEPENDENCY = "dependency"
+
+
+class Slave(Protocol):
+    """What the algorithm needs of a simulator.
+
+    ``output_names`` are the Real outputs the master reads (all of them), ``input_names`` the
+    connected Real inputs it sets; ``deps[o]`` lists the input positions output ``o`` depends on
+    directly (``None``: all inputs, the FMI default when no dependencies are declared).
+    """
+
+    name: str
+    output_names: Sequence[str]
+    input_names: Sequence[str]
+    deps: Sequence[Optional[Sequence[int]]]
+
+    def get(self, idx: Tuple[int, ...]) -> Sequence[float]: ...
+
+    def set(self, idx: Tuple[int, ...], values: Sequence[float]) -> None: ...
+
+    def do_step(self, t: float, h: float) -> None: ...
+
+
+class Link(NamedTuple):
+    """Output ``src_out`` of slave ``src`` drives input ``dst_in`` of slave ``dst`` (positions)."""
+
+    src: int
+    src_out: int
+    dst: int
+    dst_in: int
+
+
+@dataclass(frozen=True)
+class Op:
+    kind: str  # "get" or "set"
+    slave: int
+    idx: Tuple[int, ...]
+    sources: Tuple[Tuple[int, int], ...] = ()  # for "set": (src slave, src output) per input
+
+
+def decimation(base: float, steps: Dict[str, float], names: Sequence[str]) -> List[int]:
+    """Integer decimation factor per slave; a step that is not a whole multiple of ``base`` is an error."""
+    if not (math.isfinite(base) and base > 0.0):
+        raise CosimError(f"base step {base!r} s: expected a finite value > 0")
+    out = []
+    for name in names:
+        h = steps.get(name)
+        if h is None:
+            out.append(1)
+            continue
+        if not (math.isfinite(h) and h > 0.0):
+            raise CosimError(f"step of {name} = {h!r} s: expected a finite value > 0")
+        d = round(h / base)
+        if d < 1 or abs(d * base - h) > 1e-9 * h:
+            raise CosimError(f"step of {name} = {h!r} s is not a whole multiple of the base step {base!r} s")
+        out.append(d)
+    unknown = set(steps) - set(names)
+    if unknown:
+        raise CosimError(f"step given for unknown instance(s) {', '.join(sorted(unknown))} "
+                         f"(the system has {', '.join(names)})")
+    return out
+
+
+def count_steps(start: float, stop: float, h: float, what: str = "stop time") -> int:
+    """Number of base steps from ``start`` to ``stop``; the span must be a whole number of steps."""
+    if not (math.isfinite(start) and math.isfinite(stop)):
+        raise CosimError(f"start time {start!r} s and {what} {stop!r} s must be finite")
+    if stop <= start:
+        raise CosimError(f"{what} {stop!r} s is not after the start time {start!r} s")
+    n = round((stop - start) / h)
+    if n < 1 or abs(n * h - (stop - start)) > 1e-9 * max(abs(stop - start), h):
+        raise CosimError(f"{what} {stop!r} s: the span from the start time {start!r} s is not a whole "
+                         f"number of base steps of {h!r} s")
+    return n
+
+
+class Algorithm:
+    """Fixed-step master algorithm over ``slaves`` coupled by ``links``.
+
+    ``values[i]`` holds the last values read from the outputs of slave ``i`` (numpy array).
+    """
+
+    def __init__(self, slaves: Sequence[Slave], links: Sequence[Link], decimations: Sequence[int],
+                 scheme: Scheme | str = Scheme.DEPENDENCY, order: Optional[Sequence[int]] = None):
+        self.slaves = list(slaves)
+        self.links = list(links)
+        self.dec = [int(d) for d in decimations]
+        self.scheme = Scheme(scheme)
+        m = len(self.slaves)
+        self.order = list(order) if order is not None else list(range(m))
+        if sorted(self.order) != list(range(m)):
+            raise CosimError(f"order {self.order}: expected each of the {m} instances exactly once")
+        self.values = [np.zeros(len(s.output_names)) for s in self.slaves]
+        # connected inputs of each slave: input position -> (src slave, src output)
+        self.sources: List[Dict[int, Tuple[int, int]]] = [dict() for _ in self.slaves]
+        for ln in self.links:
+            self.sources[ln.dst][ln.dst_in] = (ln.src, ln.src_out)
+        self._all_in = [tuple(sorted(self.sources[i])) for i in range(m)]
+        self._all_out = [tuple(range(len(s.output_names))) for s in self.slaves]
+        self._plans: Dict[Tuple[bool, ...], List[Op]] = {}
+        self.calls = {"get": 0, "set": 0, "step": 0}
+        if self.scheme is Scheme.DEPENDENCY:
+            self.plan(tuple(True for _ in self.slaves))  # refuse an algebraic loop before running
+
+    # ---- schedule ------------------------------------------------------------------------------
+    def active(self, n: int) -> Tuple[bool, ...]:
+        return tuple(n % d == 0 for d in self.dec)
+
+    def step_size(self, i: int, n: int, n_total: int, h: float) -> float:
+        return min(self.dec[i], n_total - n) * h
+
+    # ---- plans ---------------------------------------------------------------------------------
+    def plan(self, active: Tuple[bool, ...]) -> List[Op]:
+        """The list of batched get/set operations of one exchange for the active slaves."""
+        p = self._plans.get(active)
+        if p is None:
+            p = self._jacobi_plan(active) if self.scheme is Scheme.JACOBI else self._dependency_plan(active)
+            self._plans[active] = p
+        return p
+
+    def _set_op(self, i: int, idx) -> Op:
+        idx = tuple(sorted(idx))
+        return Op("set", i, idx, tuple(self.sources[i][k] for k in idx))
+
+    def _jacobi_plan(self, active) -> List[Op]:
+        act = [i for i in range(len(self.slaves)) if active[i]]
+        ops = [Op("get", i, self._all_out[i]) for i in act if self._all_out[i]]
+        ops += [self._set_op(i, self._all_in[i]) for i in act if self._all_in[i]]
+        return ops
+
+    def _deps(self, i: int, o: int) -> Tuple[int, ...]:
+        d = self.slaves[i].deps[o]
+        connected = self.sources[i]
+        if d is None:
+            return tuple(connected)
+        return tuple(k for k in d if k in connected)
+
+    def _dependency_plan(self, active) -> List[Op]:
+        act = [i for i in self.order if active[i]]
+        pend_out = {i: set(self._all_out[i]) for i in act}
+        pend_in = {i: set(self._all_in[i]) for i in act}
+        read = set()
+        ops: List[Op] = []
+
+        def available(src):
+            s, o = src
+            return (not active[s]) or (s, o) in read
+
+        while any(pend_out.values()) or any(pend_in.values()):
+            progress = False
+            for i in act:
+                ks = [k for k in pend_in[i] if available(self.sources[i][k])]
+                if ks:
+                    ops.append(self._set_op(i, ks))
+                    pend_in[i] -= set(ks)
+                    progress = True
+            wanted = {self.sources[i][k] for i in act for k in pend_in[i]}
+            deferred = []
+            for i in act:
+                ready = [o for o in pend_out[i] if not (set(self._deps(i, o)) & pend_in[i])]
+                if not ready:
+                    continue
+                if len(ready) == len(pend_out[i]) or any((i, o) in wanted for o in ready):
+                    ops.append(Op("get", i, tuple(sorted(ready))))
+                    pend_out[i] -= set(ready)
+                    read.update((i, o) for o in ready)
+                    progress = True
+                else:
+                    deferred.append((i, ready))
+            if not progress and deferred:
+                for i, ready in deferred:
+                    ops.append(Op("get", i, tuple(sorted(ready))))
+                    pend_out[i] -= set(ready)
+                    read.update((i, o) for o in ready)
+                progress = True
+            if not progress:
+                stuck = [f"{self.slaves[i].name}.{self.slaves[i].input_names[k]}"
+                         for i in act for k in sorted(pend_in[i])]
+                raise CosimError("algebraic loop through direct feedthrough: the inputs "
+                                 f"{', '.join(stuck)} depend on each other; use --scheme jacobi or gauss-seidel")
+        return ops
+
+    # ---- running -------------------------------------------------------------------------------
+    def _get(self, i: int, idx: Tuple[int, ...], t: float) -> None:
+        vals = self.slaves[i].get(idx)
+        self.calls["get"] += 1
+        arr = self.values[i]
+        if len(idx) == len(arr):
+            arr[:] = vals
+        else:
+            arr[list(idx)] = vals
+        s = float(np.sum(arr))
+        if s - s != 0.0:
+            bad = [k for k in idx if not math.isfinite(arr[k])]
+            if bad:
+                name = self.slaves[i].output_names[bad[0]]
+                raise CosimError(f"non-finite value {self.slaves[i].name}.{name} = {arr[bad[0]]} at t = {t:.10g} s",
+                                 instance=self.slaves[i].name, time=t, status="non-finite output")
+
+    def _set(self, op: Op) -> None:
+        v = self.values
+        self.slaves[op.slave].set(op.idx, [v[s][o] for s, o in op.sources])
+        self.calls["set"] += 1
+
+    def run_plan(self, ops: Sequence[Op], t: float) -> None:
+        for op in ops:
+            if op.kind == "get":
+                self._get(op.slave, op.idx, t)
+            else:
+                self._set(op)
+
+    def initialize(self, t: float, tol: float = 1e-12, max_sweeps: int = 100) -> int:
+        """Exchange values (in initialization mode) until the connected values are consistent.
+
+        Sweeps in dependency order (Jacobi sweeps where a loop of feedthrough forbids an order)
+        until no output read changes by more than ``tol`` (relative); returns the number of sweeps.
+        """
+        everyone = tuple(True for _ in self.slaves)
+        try:
+            ops = self._dependency_plan(everyone)
+        except CosimError:
+            ops = self._jacobi_plan(everyone)
+        prev = None
+        for sweep in range(1, max_sweeps + 1):
+            self.run_plan(ops, t)
+            cur = np.concatenate(self.values) if self.values else np.zeros(0)
+            if prev is not None and np.all(np.abs(cur - prev) <= tol * (1.0 + np.abs(cur))):
+                return sweep
+            prev = cur
+        worst = int(np.argmax(np.abs(cur - prev)))
+        names = [f"{s.name}.{o}" for s in self.slaves for o in s.output_names]
+        raise CosimError(f"initialization did not converge in {max_sweeps} sweeps: {names[worst]} still changes")
+
+    def exchange(self, n: int, t: float) -> None:
+        """Transfer values at communication point ``n`` (Jacobi and dependency schemes)."""
+        if self.scheme is not Scheme.GAUSS_SEIDEL:
+            self.run_plan(self.plan(self.active(n)), t)
+
+    def step(self, n: int, n_total: int, start: float, h: float) -> None:
+        """Step the slaves active at point ``n`` from ``start + n*h``."""
+        t = start + n * h
+        active = self.active(n)
+        if self.scheme is Scheme.GAUSS_SEIDEL:
+            for i in self.order:
+                if not active[i]:
+                    continue
+                if self._all_in[i]:
+                    self._set(self._set_op_cached(i))
+                hi = self.step_size(i, n, n_total, h)
+                self.slaves[i].do_step(t, hi)
+                self.calls["step"] += 1
+                if self._all_out[i]:
+                    self._get(i, self._all_out[i], start + (n + min(self.dec[i], n_total - n)) * h)
+            return
+        for i, s in enumerate(self.slaves):
+            if active[i]:
+                s.do_step(t, self.step_size(i, n, n_total, h))
+                self.calls["step"] += 1
+
+    def _set_op_cached(self, i: int) -> Op:
+        key = ("gs", i)
+        op = self._plans.get(key)
+        if op is None:
+            op = self._set_op(i, self._all_in[i])
+            self._plans[key] = op
+        return op
