@@ -398,8 +398,12 @@ class Execution:
             for s in slaves:
                 s.call("fmi2ExitInitializationMode", s.fmu.exitInitializationMode, t=self.start)
 
-            for o in obs:
+            full = [o for o in obs if getattr(o, "wants_all", False)]
+            part = [o for o in obs if not getattr(o, "wants_all", False)]
+            for o in part:
                 o.start(self.columns)
+            for o in full:
+                o.start(self.all_columns)
             sel = np.array([self._slot[c] for c in self.columns], dtype=int)
             N, h, t0, every = self.n_steps, self.h, self.start, self.rec_every
             if progress:
@@ -413,9 +417,12 @@ class Execution:
                 t = t0 + n * h
                 algo.exchange(n, t)
                 if n % every == 0 or n == N:
-                    row = np.concatenate(values)[sel]
-                    for o in obs:
+                    everything = np.concatenate(values)
+                    row = everything[sel]
+                    for o in part:
                         o.observe(t, row)
+                    for o in full:
+                        o.observe(t, everything)
                 if n == N:
                     break
                 algo.step(n, N, t0, h)

@@ -15,7 +15,12 @@ import numpy as np
 
 
 class Observer:
-    """Called with the column names once, then with each row (time first), then closed."""
+    """Called with the column names once, then with each row (time first), then closed.
+
+    An observer with ``wants_all = True`` sees every output, whatever ``record`` selects.
+    """
+
+    wants_all = False
 
     def start(self, columns: Sequence[str]) -> None:
         pass
