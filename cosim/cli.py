@@ -45,7 +45,7 @@ def _execution(args):
     scheme = {"jacobi": "jacobi", "gauss-seidel": "gauss-seidel", "dependency": "dependency"}[args.scheme]
     return Execution(args.system, fmu_dir=args.fmus, step=args.step, fmu_steps=fmu_steps, scheme=scheme,
                      order=args.order.split(",") if args.order else None, start=args.start, stop=args.stop,
-                     output_interval=args.output_interval, set=sets or None,
+                     output_interval=getattr(args, "output_interval", None), set=sets or None,
                      record=getattr(args, "record", None))
 
 
