@@ -269,10 +269,15 @@ class Algorithm:
         names = [f"{s.name}.{o}" for s in self.slaves for o in s.output_names]
         raise CosimError(f"initialization did not converge in {max_sweeps} sweeps: {names[worst]} still changes")
 
-    def exchange(self, n: int, t: float) -> None:
-        """Transfer values at communication point ``n`` (Jacobi and dependency schemes)."""
+    def exchange(self, n: int, t: float, final: bool = False) -> None:
+        """Transfer values at communication point ``n`` (Jacobi and dependency schemes).
+
+        At the ``final`` point every slave has reached the stop time (its last step was cut
+        there), so every slave takes part.
+        """
         if self.scheme is not Scheme.GAUSS_SEIDEL:
-            self.run_plan(self.plan(self.active(n)), t)
+            act = tuple(True for _ in self.slaves) if final else self.active(n)
+            self.run_plan(self.plan(act), t)
 
     def step(self, n: int, n_total: int, start: float, h: float) -> None:
         """Step the slaves active at point ``n`` from ``start + n*h``."""

@@ -415,7 +415,7 @@ class Execution:
             values = algo.values
             for n in range(N + 1):
                 t = t0 + n * h
-                algo.exchange(n, t)
+                algo.exchange(n, t, n == N)
                 if n % every == 0 or n == N:
                     everything = np.concatenate(values)
                     row = everything[sel]

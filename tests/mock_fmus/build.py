@@ -25,3 +25,18 @@ def build_mocks(out: Path | str) -> Path:
         with contextlib.redirect_stdout(io.StringIO()):
             FmuBuilder.build_FMU(src, dest=out, project_files=[root] if name != "MockNan" else [])
     return out
+
+
+def write_system(path, components, connections, parameters=(), start=0.0, stop=1.0, step=None):
+    """Write an .ssd: ``components`` {instance: fmu path}, ``connections`` ["a.x -> b.u", ...],
+    ``parameters`` [(instance, variable, value, type)]."""
+    from cosim.structure import Component, Connection, Experiment, ParameterBinding, System, write_ssd
+
+    conns = []
+    for text in connections:
+        left, right = [s.strip() for s in text.split("->")]
+        conns.append(Connection(*left.split(".", 1), *right.split(".", 1)))
+    system = System("test", [Component(n, str(p)) for n, p in components.items()],
+                    conns, [ParameterBinding(*p) for p in parameters], Experiment(start, stop, step))
+    write_ssd(system, path)
+    return path
