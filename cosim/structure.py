@@ -447,7 +447,8 @@ def with_overrides(system: System, parameters: Sequence[ParameterBinding] = (),
         params = [q for q in params if (q.component, q.variable) != (p.component, p.variable)] + [p]
     comps = list(system.components)
     for name, step in (steps or {}).items():
-        system.component(name)
+        if name not in system.names():
+            raise CosimError(f"step given for unknown instance '{name}' (the system has {', '.join(system.names())})")
         comps = [replace(c, step=step) if c.name == name else c for c in comps]
     return replace(system, components=comps, parameters=params,
                    experiment=experiment if experiment is not None else system.experiment)
