@@ -29,8 +29,10 @@ FIGURES: Dict[str, Tuple[str, List[Tuple[str, List[Tuple[str, str, float]]]]]] =
         ("m [1]", [("gndsc.m1", "m1", 1.0), ("gndsc.m3", "m3", 1.0)])]),
     "weights.png": ("NN weight norms and estimates", [
         ("||W||", [("gndsc.norm_w1", "||W1||", 1.0), ("gndsc.norm_w3", "||W3||", 1.0)]),
-        ("indirect: g estimates", [("gndsc.Wg1_hat", "Wg1_hat", 1.0), ("gndsc.Wg3_hat", "Wg3_hat", 1.0)]),
-        ("direct: vartheta", [("gndsc.vartheta1", "vartheta1", 1.0), ("gndsc.vartheta3", "vartheta3", 1.0)])]),
+        ("Wg1_hat", [("gndsc.Wg1_hat", "Wg1_hat (indirect)", 1.0)]),
+        ("Wg3_hat", [("gndsc.Wg3_hat", "Wg3_hat (indirect)", 1.0)]),
+        ("vartheta1", [("gndsc.vartheta1", "vartheta1 (direct)", 1.0)]),
+        ("vartheta3", [("gndsc.vartheta3", "vartheta3 (direct)", 1.0)])]),
     "robust.png": ("Robust terms", [
         ("u1r", [("gndsc.u1r", "u1r", 1.0)]),
         ("u3r", [("gndsc.u3r", "u3r", 1.0)])]),
@@ -38,7 +40,7 @@ FIGURES: Dict[str, Tuple[str, List[Tuple[str, List[Tuple[str, str, float]]]]]] =
 
 
 def plot_result(columns: Sequence[str], data: np.ndarray, out_dir: Path | str, title: str = "") -> List[Path]:
-    """Write the figures whose columns exist into ``out_dir``; return the files written."""
+    """Write the figures whose columns exist (and are not all zero) into ``out_dir``; return the files."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -51,8 +53,9 @@ def plot_result(columns: Sequence[str], data: np.ndarray, out_dir: Path | str, t
     written = []
     for fname, (ftitle, panels) in FIGURES.items():
         shown = [(yl, [c for c in curves if c[0] in cols]) for yl, curves in panels]
+        # a panel whose curves are all zero (e.g. the other design's estimates) is left out
         shown = [(yl, curves) for yl, curves in shown if curves and
-                 any(np.any(data[:, cols[c[0]]] != 0) or len(curves) == 1 for c in curves)]
+                 any(np.any(data[:, cols[c[0]]] != 0) for c in curves)]
         if not shown:
             continue
         fig, axes = plt.subplots(len(shown), 1, figsize=(7, 1.9 + 1.9 * len(shown)), sharex=True, squeeze=False)

@@ -178,3 +178,19 @@ def test_subprocess_no_traceback_for_user_mistakes(tmp_path):
     p = subprocess.run([sys.executable, "-m", "cosim.cli", "run", "--scheme", "euler"], cwd=tmp_path,
                        capture_output=True, text=True, env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin"})
     assert p.returncode == 2 and "invalid choice: 'euler'" in p.stderr
+
+
+@pytest.mark.slow
+def test_nominal_scenario_100s_with_figures(capsys, fmu_dir, tmp_path):
+    """`hfv-cosim run` with no scenario options: indirect design, 100 s, 10 ms, dependency order."""
+    out = tmp_path / "nominal.csv"
+    rc, stdout, err = run_cli(capsys, "run", "--fmus", str(fmu_dir), "--out", str(out), "--plots",
+                              str(tmp_path / "figs"))
+    assert rc == 0, err
+    assert "indirect design, 0 to 100 s, step 0.01 s, scheme dependency" in err
+    assert stdout.startswith("t = 100 s")
+    cols, data = read_csv(out)
+    assert data.shape[0] == 10001 and data[-1, 0] == 100.0
+    final = dict(zip(cols, data[-1]))
+    assert abs(final["gndsc.e_h"]) < 10.0 and abs(final["pid.e_V"]) < 5.0
+    assert len(list((tmp_path / "figs").glob("*.png"))) == 7

@@ -70,14 +70,17 @@ def test_exported_ssp_runs_like_the_default_system(fmu_dir, tmp_path, nominal):
     assert np.array_equal(r.data, nominal.data)
 
 
-def _libcosim(ssp, stop, h, columns):
+def _libcosim(ssp, stop, h, columns, given_step=True):
     from libcosimpy.CosimEnums import CosimVariableType
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
     from libcosimpy.CosimObserver import CosimObserver
 
     log_output_level(CosimLogLevel.WARNING)
-    ex = CosimExecution.from_ssp_file(str(ssp), step_size=int(round(h * 1e9)))
+    if given_step:
+        ex = CosimExecution.from_ssp_file(str(ssp), step_size=int(round(h * 1e9)))
+    else:  # the base step comes from the archive's osp:FixedStepAlgorithm annotation
+        ex = CosimExecution.from_ssp_file(str(ssp))
     n = int(round(stop / h))
     ts = CosimObserver.create_time_series(buffer_size=n + 10)
     ex.add_observer(ts)
@@ -91,8 +94,8 @@ def _libcosim(ssp, stop, h, columns):
     assert ex.simulate_until(int(round(stop * 1e9)))
     out = {}
     for c, (i, vr) in refs.items():
-        t, _, values = ts.time_series_real_samples(i, vr, from_step=0, sample_count=n + 1)
-        out[c] = np.array(values)
+        t, steps, values = ts.time_series_real_samples(i, vr, from_step=0, sample_count=n + 1)
+        out[c] = (np.array(steps), np.array(values))
     out["time"] = np.array(t) * 1e-9
     return out
 
@@ -109,8 +112,24 @@ def test_exported_ssp_in_libcosim_matches_the_jacobi_scheme(fmu_dir, tmp_path):
     jac = cosim.run(ssp, scheme="jacobi", record=cols)
     dep = cosim.run(ssp, record=cols)
     for c in cols:
-        scale = np.ptp(jac[c][:k]) + 1e-300
-        err_j = np.max(np.abs(lc[c] - jac[c][:k])) / scale
-        err_d = np.max(np.abs(lc[c] - dep[c][:k])) / scale
+        steps, values = lc[c]
+        scale = np.ptp(jac[c]) + 1e-300
+        err_j = np.max(np.abs(values - jac[c][steps])) / scale
+        err_d = np.max(np.abs(values - dep[c][steps])) / scale
         assert err_j <= 1e-7, (c, err_j)
         assert err_d > 1e3 * max(err_j, 1e-12), (c, err_d, err_j)
+
+
+def test_multi_rate_ssp_in_libcosim_matches_jacobi_decimation(fmu_dir, tmp_path):
+    """The per-component step travels as osp:StepSizeHint and the base step as the fixed-step
+    annotation: libcosim opens the archive with no step given and decimates like this master."""
+    pytest.importorskip("libcosimpy")
+    ex = cosim.Execution(fmu_dir=fmu_dir, stop=1.0, fmu_steps={"gndsc": 0.02, "pid": 0.03})
+    ssp = export_ssp(ex.system, tmp_path / "mr.ssp", ex.paths, ex.descriptions)
+    cols = ["plant.h", "gndsc.delta_e", "pid.Phi"]
+    lc = _libcosim(ssp, 1.0, 0.01, cols, given_step=False)
+    jac = cosim.run(ssp, scheme="jacobi", record=cols)
+    assert list(lc["gndsc.delta_e"][0][:4]) == [0, 2, 4, 6] and list(lc["pid.Phi"][0][:3]) == [0, 3, 6]
+    for c in cols:
+        steps, values = lc[c]
+        assert np.max(np.abs(values - jac[c][steps])) <= 1e-7 * np.ptp(jac[c]), c
