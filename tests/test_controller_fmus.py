@@ -189,12 +189,6 @@ def test_state_and_serialization_round_trip(make, design):
     fresh.fmu.freeFMUState(state)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG GndscController.core(): after setFMUState the cached Gndsc core is kept whenever the restored "
-    "state has _stepped = True, although the FMU state restores the parameters too; a serialized state "
-    "restored into a fresh instance whose parameters differ (the documented use of serialization: resume "
-    "in a new session) runs with the fresh instance's stale core: a wrong design gives a size mismatch "
-    "(fmi2Discard 'matmul ... 147 is different from 441'), a different gain is used silently"))
 @pytest.mark.parametrize("params", [{"design": 2}, {"design": 1, "ind_k3": 8.0}])
 def test_serialized_state_into_fresh_default_instance(make, params):
     ctrl = make("GndscController").setup(params, synthetic(0))

@@ -146,6 +146,10 @@ class GndscController(CoSimSlave):
                 self._core, self._core_key = Gndsc(p), key
         return self._core
 
+    def _set_fmu_state(self, state):
+        super()._set_fmu_state(state)
+        self._core = self._core_key = None  # rebuilt from the restored parameters
+
     def _measurement(self) -> Measurement:
         return Measurement(self.V, self.h, self.gamma, self.theta, self.q, self.h_cmd)
 
