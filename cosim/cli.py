@@ -46,7 +46,7 @@ def _execution(args):
     return Execution(args.system, fmu_dir=args.fmus, step=args.step, fmu_steps=fmu_steps, scheme=scheme,
                      order=args.order.split(",") if args.order else None, start=args.start, stop=args.stop,
                      output_interval=getattr(args, "output_interval", None), set=sets or None,
-                     record=getattr(args, "record", None))
+                     record=getattr(args, "record", None), build="stale")
 
 
 def _cmd_run(args) -> int:
@@ -165,6 +165,9 @@ def make_parser() -> argparse.ArgumentParser:
     e.add_argument("output", metavar="OUT.ssp")
     _add_system_options(e)
     e.set_defaults(func=_cmd_export)
+
+    from cosim.sensitivity import add_subcommand as _add_sensitivity
+    _add_sensitivity(sub)
     return p
 
 

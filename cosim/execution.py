@@ -209,30 +209,40 @@ def default_fmu_dir(system_path) -> Optional[Path]:
 
 def ensure_fmus(system: System, fmu_dir: Optional[Path], check_stale: bool = False,
                 log=lambda msg: print(msg, file=sys.stderr)) -> None:
-    """Build the project's FMUs the system needs when they are missing (or stale) in ``fmu_dir``."""
+    """Build the project's FMUs the system needs when they are missing (or stale) in ``fmu_dir``.
+
+    The FMUs are built into a temporary folder beside ``fmu_dir`` and moved in with an atomic
+    rename, so another process reading ``fmu_dir`` never sees a half-written file.
+    """
+    import os
+    import tempfile
+
     from cosim.build import FMU_SOURCES, build_fmus
     import fmus
 
     if fmu_dir is None:
         return
+    fmu_dir = Path(fmu_dir)
     root = Path(fmus.__file__).resolve().parent
-    newest = max((p.stat().st_mtime for p in root.rglob("*.py")), default=0.0)
+    newest = max((p.stat().st_mtime for p in root.rglob("*.py")), default=0.0) if check_stale else 0.0
     need = []
     for c in system.components:
         model = Path(c.source).stem
         if model not in FMU_SOURCES or model in need:
             continue
-        p = Path(fmu_dir) / Path(c.source).name
-        if not p.is_file():
+        p = fmu_dir / Path(c.source).name
+        if not p.is_file() or (check_stale and p.stat().st_mtime < newest):
             need.append(model)
-        elif check_stale and p.stat().st_mtime < newest:
-            need.append(model)
-    if need:
-        log(f"hfv-cosim: building {', '.join(need)} into {fmu_dir} (missing or older than fmus/)")
-        for model in need:
-            if not (root / FMU_SOURCES[model]).is_file():
-                raise CosimError(f"cannot build {model}: source {root / FMU_SOURCES[model]} not found")
-        build_fmus(fmu_dir, names=need)
+    if not need:
+        return
+    for model in need:
+        if not (root / FMU_SOURCES[model]).is_file():
+            raise CosimError(f"cannot build {model}: source {root / FMU_SOURCES[model]} not found")
+    log(f"hfv-cosim: building {', '.join(need)} into {fmu_dir} (missing or older than fmus/)")
+    fmu_dir.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix=".build-", dir=fmu_dir) as tmp:
+        for model, path in build_fmus(tmp, names=need).items():
+            os.replace(path, fmu_dir / Path(path).name)
 
 
 # ---- result ------------------------------------------------------------------------------------
@@ -282,7 +292,7 @@ class Execution:
                  start: Optional[float] = None, stop: Optional[float] = None,
                  output_interval: Optional[float] = None,
                  set: Optional[Mapping[str, object] | Sequence[str]] = None,
-                 record: Optional[Sequence[str]] = None, build: bool = True):
+                 record: Optional[Sequence[str]] = None, build: bool | str = True):
         self._tmp = None
         if isinstance(system, System):
             sysobj, sys_path = system, None
@@ -292,7 +302,7 @@ class Execution:
         if fmu_dir is None and not isinstance(system, System):
             fmu_dir = default_fmu_dir(sys_path)
             if build and fmu_dir is not None:
-                ensure_fmus(sysobj, fmu_dir, check_stale=True)
+                ensure_fmus(sysobj, fmu_dir, check_stale=(build == "stale"))
         elif fmu_dir is not None and build:
             fmu_dir = Path(fmu_dir)
             if not any(fmu_dir.glob("*.fmu")):
@@ -383,8 +393,11 @@ class Execution:
                         unzipped[p] = extract(str(p))
                     except Exception as e:
                         raise CosimError(f"{n}: FMU file {p} is corrupt ({e})") from None
-                slaves.append(FmuSlave(n, p, self.descriptions[n], unzipped[p], self.outputs[n],
-                                       self.inputs[n], logger))
+                try:
+                    slaves.append(FmuSlave(n, p, self.descriptions[n], unzipped[p], self.outputs[n],
+                                           self.inputs[n], logger))
+                except Exception as e:
+                    raise CosimError(f"{n}: FMU file {p} cannot be loaded ({e})", instance=n) from None
             algo = Algorithm(slaves, self._links(), self.decimations, self.scheme, self.order)
             for s in slaves:
                 s.instantiate()
@@ -473,7 +486,9 @@ def run(system: Optional[System | str | Path] = None, *, out=None, keep: bool = 
     **settings : ``fmu_dir``, ``step``, ``fmu_steps`` ({instance: step}), ``scheme``
         ("dependency", "jacobi", "gauss-seidel"), ``order`` (instance names, Gauss-Seidel),
         ``start``, ``stop``, ``output_interval``, ``set`` ({"inst.var": value} or
-        ["inst.var=value", ...]), ``record`` (column names or patterns), ``build``.
+        ["inst.var=value", ...]), ``record`` (column names or patterns), ``build`` (True: build
+        the project's FMUs into the default ``build/fmus`` or an empty ``fmu_dir`` when missing;
+        "stale": also when older than the sources in fmus/, as ``hfv-cosim run`` does; False: never).
     """
     ex = Execution(system, **settings)
     try:
