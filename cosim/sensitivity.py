@@ -465,3 +465,122 @@ def sensitivity(design: str = "indirect", *, fmu_dir=None, jobs: int = 1, progre
     """Build and run the ladders of one design; see :func:`build_ladders` for the settings."""
     return run_ladders(build_ladders(design, **kw), fmu_dir=fmu_dir, jobs=jobs, progress=progress,
                        track_bound=track_bound, settle=settle)
+
+
+# ---- command line: hfv-cosim sensitivity ---------------------------------------------------------
+def _floats(text: str) -> List[float]:
+    return [float(x) for x in text.replace(" ", "").split(",") if x]
+
+
+def add_subcommand(sub) -> None:
+    """Add ``sensitivity`` to the subparsers of ``hfv-cosim``."""
+    p = sub.add_parser("sensitivity", help="how the results depend on the communication step, the controller's "
+                       "sample time and the plant's dt_max (tables, CSV, log-log plot)",
+                       description="Run the nominal closed loop over ladders of steps and report, for each step, "
+                       "the error of h, V, gamma and delta_e against the finest run (max and RMS over time), the "
+                       "observed order (Richardson triple of neighbouring steps), a Richardson estimate of the "
+                       "finest run's error and the largest step at which the loop still tracks.")
+    p.add_argument("--design", choices=("indirect", "direct", "both"), default="both", help="GNDSC design (default both)")
+    p.add_argument("--no-switching", action="store_true", help="gndsc.switching = false (NN always on)")
+    p.add_argument("--steps", type=_floats, default=list(DEFAULT_STEPS), metavar="H1,H2,...",
+                   help="communication steps [s] (default 0.001,0.002,0.005,0.01,0.02,0.05)")
+    p.add_argument("--controller-steps", type=_floats, metavar="H1,H2,...",
+                   help="controller sample times [s], multiples of the finest --steps (default: --steps)")
+    p.add_argument("--dt-max", type=_floats, default=list(DEFAULT_DT_MAX), metavar="D1,D2,...",
+                   help="plant RK4 substeps [s] (default 0.0005,0.001,0.002,0.005,0.01)")
+    p.add_argument("--plant-step", type=float, default=DEFAULT_PLANT_STEP, metavar="H",
+                   help="communication step of the dt_max ladder [s] (default 0.01)")
+    p.add_argument("--stop", type=float, default=100.0, metavar="T", help="stop time [s] (default 100)")
+    p.add_argument("--scheme", choices=("dependency", "jacobi", "gauss-seidel"), default="dependency",
+                   help="master scheme for every run (default dependency)")
+    p.add_argument("--fmu-step", action="append", metavar="INSTANCE=K x|H",
+                   help="step of one instance in the communication ladder: 'gndsc=2x' (2 x each H) or "
+                   "'gndsc=0.02' (fixed, seconds); repeatable")
+    p.add_argument("--only", metavar="KINDS", default=",".join(KINDS),
+                   help="ladders to run, comma list of communication, controller, plant (default all)")
+    p.add_argument("--set", action="append", metavar="INSTANCE.VAR=VALUE", help="parameter value for every run")
+    p.add_argument("--track-bound", type=float, default=TRACK_BOUND, metavar="FT",
+                   help=f"bound on |h - h_r| for 'tracks' [ft] (default {TRACK_BOUND:g})")
+    p.add_argument("--settle", type=float, default=SETTLE, metavar="T",
+                   help=f"start of the settled window for the t >= T errors [s] (default {SETTLE:g})")
+    p.add_argument("--fmus", metavar="DIR", help="folder with the FMU files (default build/fmus, built when missing)")
+    p.add_argument("--jobs", type=int, default=2, metavar="N", help="runs in parallel processes (default 2)")
+    p.add_argument("--out", default="out/sensitivity", metavar="DIR", help="CSV and PNG folder (default out/sensitivity)")
+    p.add_argument("--markdown", action="store_true", help="print the tables as Markdown")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=command)
+
+
+def command(args) -> int:
+    from cosim.errors import CosimError
+
+    kinds = [k.strip() for k in args.only.split(",") if k.strip()]
+    bad = [k for k in kinds if k not in KINDS]
+    fmu_steps = {}
+    for text in args.fmu_step or []:
+        if "=" not in text:
+            print(f"hfv-cosim sensitivity: error: --fmu-step {text}: expected INSTANCE=Kx or INSTANCE=H", file=sys.stderr)
+            return 2
+        name, value = text.split("=", 1)
+        fmu_steps[name.strip()] = value.strip()
+    sets = {}
+    for text in args.set or []:
+        if "=" not in text:
+            print(f"hfv-cosim sensitivity: error: --set {text}: expected INSTANCE.VAR=VALUE", file=sys.stderr)
+            return 2
+        k, v = text.split("=", 1)
+        sets[k.strip()] = v.strip()
+    if bad or not kinds:
+        print(f"hfv-cosim sensitivity: error: --only {args.only}: expected some of {', '.join(KINDS)}", file=sys.stderr)
+        return 2
+    if len(args.steps) < 2 or any(not (s > 0 and math.isfinite(s)) for s in args.steps + args.dt_max):
+        print("hfv-cosim sensitivity: error: --steps needs at least two steps > 0", file=sys.stderr)
+        return 2
+    fmu_dir = args.fmus
+    if fmu_dir is None:
+        from cosim.execution import default_fmu_dir, ensure_fmus
+        from cosim.structure import load_system
+        fmu_dir = default_fmu_dir(None)
+        system, tmp = load_system(None)
+        ensure_fmus(system, fmu_dir, check_stale=True)
+        if tmp is not None:
+            tmp.cleanup()
+    designs = ["indirect", "direct"] if args.design == "both" else [args.design]
+    out = Path(args.out)
+    progress = not args.quiet and sys.stderr.isatty()
+    for design in designs:
+        label = design + ("" if not args.no_switching else ", no switching")
+        t0 = _time.perf_counter()
+        try:
+            lads = build_ladders(design, steps=args.steps, controller_steps=args.controller_steps, dt_max=args.dt_max,
+                                 plant_step=args.plant_step, stop=args.stop, scheme=args.scheme, fmu_steps=fmu_steps,
+                                 switching=not args.no_switching, kinds=kinds, sets=sets)
+            print(f"hfv-cosim sensitivity: {label} design, {args.stop:g} s, scheme {args.scheme}, "
+                  f"common grid {lads[0].cases[0].output_interval:g} s", file=sys.stderr)
+            run_ladders(lads, fmu_dir=fmu_dir, jobs=args.jobs, progress=progress, track_bound=args.track_bound,
+                        settle=args.settle)
+        except (CosimError, ValueError) as e:
+            print(f"hfv-cosim sensitivity: error: {e}", file=sys.stderr)
+            return 2
+        print(f"\n## {label} design, {args.stop:g} s, scheme {args.scheme} "
+              f"({_time.perf_counter() - t0:.0f} s wall time)")
+        for lad in lads:
+            print(f"\n{lad.label} ladder"
+                  + {"communication": "" + (f" (per-FMU: {fmu_steps})" if fmu_steps else ""),
+                     "controller": f" (plant and PID at {_ms(lad.cases[0].step)} ms)",
+                     "plant": f" (communication step {_ms(lad.cases[0].step)} ms)"}[lad.kind]
+                  + "; errors against the finest run, max and rms over time; "
+                  f"delta_e also over t >= {args.settle:g} s:\n")
+            print(table(lad, markdown=args.markdown))
+            print()
+            for line in summary_lines(lad):
+                print(line)
+        lines = dominance(lads)
+        if lines:
+            print()
+            print("\n".join(lines))
+        stem = f"sensitivity_{design}{'_noswitch' if args.no_switching else ''}"
+        c = write_csv(lads, out / f"{stem}.csv", design)
+        f = plot(lads, out / f"{stem}.png", title=label + " design")
+        print(f"\nwritten: {c}, {f}")
+    return 0
