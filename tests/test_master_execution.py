@@ -144,6 +144,24 @@ def test_bad_connections(mocks, tmp_path, conn, msg):
         cosim.run(ssd)
 
 
+def test_connection_types_must_match(mocks, tmp_path):
+    ssd = write_system(tmp_path / "t.ssd", {"nan": mocks / "MockNan.fmu", "gain": mocks / "MockGain.fmu"},
+                       ["nan.count -> gain.u"])
+    with pytest.raises(CosimError, match=r"connection nan\.count -> gain\.u: types differ "
+                                         r"\(nan\.count is Integer, gain\.u is Real\)"):
+        cosim.run(ssd)
+
+
+def test_integer_outputs_are_not_recorded_but_reals_are(mocks, tmp_path):
+    ssd = write_system(tmp_path / "t.ssd", {"nan": mocks / "MockNan.fmu"}, [], [("nan", "t_nan", 10.0, "Real")])
+    assert cosim.run(ssd, step=0.5).columns == ["nan.y"]
+
+
+def test_progress_bar(loop_ssd, capsys):
+    cosim.run(loop_ssd, progress=True)
+    assert "t = " in capsys.readouterr().err
+
+
 def test_input_driven_twice(mocks, tmp_path):
     ssd = write_system(tmp_path / "c.ssd", {"integ": mocks / "MockIntegrator.fmu", "gain": mocks / "MockGain.fmu",
                                             "src": mocks / "MockSource.fmu"},
