@@ -42,9 +42,10 @@ def _execution(args):
         sets.append("gndsc.switching=false")
     sets += args.set or []
     fmu_steps = dict(_pair(x, "--fmu-step") for x in (args.fmu_step or []))
-    scheme = {"jacobi": "jacobi", "gauss-seidel": "gauss-seidel", "dependency": "dependency"}[args.scheme]
+    scheme = getattr(args, "scheme", "dependency")
+    order = getattr(args, "order", None)
     return Execution(args.system, fmu_dir=args.fmus, step=args.step, fmu_steps=fmu_steps, scheme=scheme,
-                     order=args.order.split(",") if args.order else None, start=args.start, stop=args.stop,
+                     order=order.split(",") if order else None, start=args.start, stop=args.stop,
                      output_interval=getattr(args, "output_interval", None), set=sets or None,
                      record=getattr(args, "record", None), build="stale")
 
@@ -115,7 +116,7 @@ def _cmd_export(args) -> int:
     return 0
 
 
-def _add_system_options(p: argparse.ArgumentParser) -> None:
+def _add_system_options(p: argparse.ArgumentParser, scheme: bool = True) -> None:
     g = p.add_argument_group("system and settings")
     g.add_argument("--system", metavar="FILE", help="system description .ssd or .ssp "
                    "(default: the shipped SystemStructure.ssd: plant, gndsc, pid)")
@@ -129,9 +130,10 @@ def _add_system_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--step", type=float, metavar="H", help="base communication step [s] (default 0.01)")
     g.add_argument("--fmu-step", action="append", metavar="INSTANCE=H",
                    help="communication step of one instance [s], a whole multiple of --step (repeatable)")
-    g.add_argument("--scheme", choices=("dependency", "jacobi", "gauss-seidel"), default="dependency",
-                   help="dependency-ordered exchange (default), Jacobi, or Gauss-Seidel")
-    g.add_argument("--order", metavar="A,B,C", help="Gauss-Seidel order of the instances (default: system order)")
+    if scheme:  # the .ssp carries no scheme: another tool uses its own
+        g.add_argument("--scheme", choices=("dependency", "jacobi", "gauss-seidel"), default="dependency",
+                       help="dependency-ordered exchange (default), Jacobi, or Gauss-Seidel")
+        g.add_argument("--order", metavar="A,B,C", help="Gauss-Seidel order of the instances (default: system order)")
     g.add_argument("--start", type=float, metavar="T", help="start time [s] (default 0)")
     g.add_argument("--stop", type=float, metavar="T", help="stop time [s] (default 100)")
 
@@ -163,7 +165,7 @@ def make_parser() -> argparse.ArgumentParser:
     e = sub.add_parser("export-ssp", help="write a self-contained .ssp (FMUs, connections, parameter values, "
                        "default experiment) that other FMI tools open")
     e.add_argument("output", metavar="OUT.ssp")
-    _add_system_options(e)
+    _add_system_options(e, scheme=False)
     e.set_defaults(func=_cmd_export)
 
     from cosim.sensitivity import add_subcommand as _add_sensitivity
