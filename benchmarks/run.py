@@ -1,0 +1,341 @@
+"""Closed-loop benchmark: the fmpy master, the in-process maths and libcosim on the same FMUs.
+
+    python benchmarks/run.py [--reps N] [--quick] [--steps 0.01,0.001] [--stop 100] [--json PATH]
+
+In one process and one run, for each communication step H (default 10 ms and 1 ms) over the
+nominal 100 s closed loop (indirect design, switching on, h_c = 87000 ft, V_c = 8250 ft/s):
+
+(a)  the project's fmpy master, ``cosim.run`` (dependency-ordered exchange, every output recorded
+     in memory); when the master is not importable, a plain fmpy loop stands in and is labelled so;
+(a0) a minimal loop over the same FMUs loaded by fmpy, calling the C functions directly
+     (preallocated ctypes buffers, one getReal/setReal per FMU and link group and step, dependency
+     order, three columns recorded): what the FMI coupling alone costs, the master's own floor;
+(b)  the same maths called directly in process, without FMI (``cosim.inprocess.simulate``): the
+     floor;
+(c)  libcosim (libcosimpy) on the same FMUs and step, connected directly, logging at WARNING.
+
+Each case runs once untimed (warm-up: imports, FMU module loading), then ``--reps`` timed times;
+the table shows the median wall time (and min, and the median CPU time of the process, which
+other load on the machine disturbs less), the real-time factor (simulated s per wall s), the
+ratios (a)/(b) and (a)/(c), and memory: the Python-heap peak of one extra traced run
+(tracemalloc; not timed; native allocations of libcosim are not seen) and the process RSS
+high-water mark after the case (getrusage; monotonic over the whole run). It also checks that (a)
+reproduces (b): the maximum difference on h, V and delta_e over the run. libcosim's fixed-step
+algorithm exchanges Jacobi-style (the controller acts on the measurement one step old), so (c) is
+compared at the final point only.
+
+Writes ``benchmarks/results.json`` (or ``--json``).
+"""
+from __future__ import annotations
+
+import argparse
+import ctypes
+import gc
+import json
+import math
+import os
+import platform
+import resource
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+import tracemalloc
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+STOP = 100.0
+MODELS = {"plant": "HfvPlant", "gndsc": "GndscController", "pid": "VelocityPid"}
+PLANT_OUT = ("V", "h", "gamma", "theta", "q")
+
+
+# ---- machine -------------------------------------------------------------------------------------
+def machine() -> dict:
+    model = platform.processor() or platform.machine()
+    try:
+        for line in subprocess.run(["lscpu"], capture_output=True, text=True, check=False).stdout.splitlines():
+            if line.startswith("Model name"):
+                model = line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    import fmpy
+    import pythonfmu
+    info = {"cpu": model, "nproc": os.cpu_count(), "python": platform.python_version(),
+            "platform": platform.platform(), "numpy": np.__version__, "fmpy": fmpy.__version__,
+            "pythonfmu": getattr(pythonfmu, "__version__", "?")}
+    try:
+        from importlib.metadata import version
+        info["libcosimpy"] = version("libcosimpy")
+    except Exception:
+        info["libcosimpy"] = None
+    try:
+        info["git"] = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"],
+                                     capture_output=True, text=True, check=False).stdout.strip()
+    except OSError:
+        pass
+    return info
+
+
+# ---- (a) the project's master ----------------------------------------------------------------
+def master_available() -> bool:
+    try:
+        from cosim import execution  # noqa: F401
+        return hasattr(execution, "run")
+    except ImportError:
+        return False
+
+
+def run_master(fmu_dir: Path, H: float, stop: float) -> dict:
+    from cosim import execution
+    res = execution.run(fmu_dir=fmu_dir, step=H, stop=stop, build=False, keep=True)
+    return {"time": res.time, "h": res["plant.h"], "V": res["plant.V"], "delta_e": res["gndsc.delta_e"]}
+
+
+# ---- (a0) a minimal fmpy loop ------------------------------------------------------------------
+class _Fmu:
+    def __init__(self, path: Path, name: str):
+        from fmpy import extract, read_model_description
+        from fmpy.fmi2 import FMU2Slave
+
+        self.md = read_model_description(str(path))
+        self.dir = extract(str(path))
+        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.dir,
+                             modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
+        self.fmu.instantiate()
+        self.c = self.fmu.component
+
+    def buffers(self, names):
+        n = len(names)
+        return (ctypes.c_uint * n)(*[self.vr[x] for x in names]), n, (ctypes.c_double * n)()
+
+    def close(self):
+        try:
+            self.fmu.terminate()
+            self.fmu.freeInstance()
+        finally:
+            shutil.rmtree(self.dir, ignore_errors=True)
+
+
+def run_plain(fmu_dir: Path, H: float, stop: float) -> dict:
+    """Dependency order: plant outputs -> gndsc, pid inputs; gndsc delta_e, pid Phi -> plant; doStep all."""
+    f = {k: _Fmu(fmu_dir / f"{m}.fmu", k) for k, m in MODELS.items()}
+    try:
+        p, g, c = f["plant"], f["gndsc"], f["pid"]
+        p_out = p.buffers(PLANT_OUT)
+        g_in = g.buffers(PLANT_OUT)
+        c_in = c.buffers(("V",))
+        g_out = g.buffers(("delta_e",))
+        c_out = c.buffers(("Phi",))
+        p_in = p.buffers(("delta_e", "Phi"))
+        N = int(round(stop / H))
+        rec = np.empty((N + 1, 3))
+        for x in f.values():
+            x.fmu.setupExperiment(startTime=0.0, stopTime=stop)
+            x.fmu.enterInitializationMode()
+        # the C functions themselves (fmpy's Python wrappers add ~1 us per call); status checked below
+        raw = lambda x, name: x.fmu._functions[name]  # noqa: E731
+        pg, gs, cs, gg, cg, ps = (raw(p, "fmi2GetReal"), raw(g, "fmi2SetReal"), raw(c, "fmi2SetReal"),
+                                  raw(g, "fmi2GetReal"), raw(c, "fmi2GetReal"), raw(p, "fmi2SetReal"))
+        pd, gd, cd = raw(p, "fmi2DoStep"), raw(g, "fmi2DoStep"), raw(c, "fmi2DoStep")
+        pc, gc_, cc = p.c, g.c, c.c
+        pob, gib, cib, gob, cob, pib = p_out[2], g_in[2], c_in[2], g_out[2], c_out[2], p_in[2]
+
+        def exchange():
+            st = pg(pc, p_out[0], 5, pob)
+            gib[:] = pob
+            st |= gs(gc_, g_in[0], 5, gib)
+            cib[0] = pob[0]
+            st |= cs(cc, c_in[0], 1, cib)
+            st |= gg(gc_, g_out[0], 1, gob)
+            st |= cg(cc, c_out[0], 1, cob)
+            pib[0] = gob[0]
+            pib[1] = cob[0]
+            st |= ps(pc, p_in[0], 2, pib)
+            if st > 1:
+                raise RuntimeError("an FMI get/set call failed")
+
+        exchange()
+        for x in f.values():
+            x.fmu.exitInitializationMode()
+        for n in range(N + 1):
+            exchange()
+            rec[n, 0], rec[n, 1], rec[n, 2] = pob[1], pob[0], gob[0]
+            if n == N:
+                break
+            t = n * H
+            if pd(pc, t, H, 1) | gd(gc_, t, H, 1) | cd(cc, t, H, 1):
+                raise RuntimeError(f"a doStep failed at t = {t} s")
+    finally:
+        for x in f.values():
+            x.close()
+    return {"time": np.arange(N + 1) * H, "h": rec[:, 0], "V": rec[:, 1], "delta_e": rec[:, 2]}
+
+
+# ---- (b) in process ------------------------------------------------------------------------------
+def run_inprocess(fmu_dir: Path, H: float, stop: float) -> dict:
+    from cosim.inprocess import simulate
+    s = simulate(H, stop)
+    return {"time": s["time"], "h": s["h"], "V": s["V"], "delta_e": s["delta_e"]}
+
+
+# ---- (c) libcosim ------------------------------------------------------------------------------
+def run_libcosim(fmu_dir: Path, H: float, stop: float) -> dict:
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from libcosimpy.CosimObserver import CosimObserver
+    from libcosimpy.CosimSlave import CosimLocalSlave
+
+    log_output_level(CosimLogLevel.WARNING)
+    ex = CosimExecution.from_step_size(int(round(H * 1e9)))
+    idx, vr = {}, {}
+    for inst, model in MODELS.items():
+        idx[inst] = ex.add_local_slave(CosimLocalSlave(fmu_path=str(fmu_dir / f"{model}.fmu"), instance_name=inst))
+        vr[inst] = {v.name.decode(): v.reference for v in ex.slave_variables(idx[inst])}
+    obs = CosimObserver.create_last_value()
+    ex.add_observer(obs)
+    for n in PLANT_OUT:
+        ex.connect_real_variables(idx["plant"], vr["plant"][n], idx["gndsc"], vr["gndsc"][n])
+    ex.connect_real_variables(idx["plant"], vr["plant"]["V"], idx["pid"], vr["pid"]["V"])
+    ex.connect_real_variables(idx["gndsc"], vr["gndsc"]["delta_e"], idx["plant"], vr["plant"]["delta_e"])
+    ex.connect_real_variables(idx["pid"], vr["pid"]["Phi"], idx["plant"], vr["plant"]["Phi"])
+    if not ex.simulate_until(int(round(stop * 1e9))):
+        raise RuntimeError(f"libcosim failed: {ex.status()}")
+    h, V = obs.last_real_values(idx["plant"], [vr["plant"]["h"], vr["plant"]["V"]])
+    (de,) = obs.last_real_values(idx["gndsc"], [vr["gndsc"]["delta_e"]])
+    del obs, ex
+    return {"time": np.array([stop]), "h": np.array([h]), "V": np.array([V]), "delta_e": np.array([de])}
+
+
+# ---- measurement ---------------------------------------------------------------------------------
+def maxrss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def measure(fn, fmu_dir, H, stop, reps, traced):
+    fn(fmu_dir, H, min(stop, 1.0))  # warm-up
+    walls, cpus, out = [], [], None
+    for _ in range(reps):
+        gc.collect()
+        c0, t0 = time.process_time(), time.perf_counter()
+        out = fn(fmu_dir, H, stop)
+        walls.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
+    peak = None
+    if traced:
+        gc.collect()
+        tracemalloc.start()
+        fn(fmu_dir, H, stop)
+        peak = tracemalloc.get_traced_memory()[1] / 2 ** 20
+        tracemalloc.stop()
+    med = statistics.median(walls)
+    return {"wall_s": walls, "median_s": med, "min_s": min(walls), "rtf": stop / med,
+            "cpu_s": cpus, "cpu_median_s": statistics.median(cpus),
+            "heap_peak_mb": peak, "maxrss_mb": maxrss_mb()}, out
+
+
+def diff(a: dict, b: dict) -> dict:
+    out = {}
+    n = min(len(a["h"]), len(b["h"]))
+    for k in ("h", "V", "delta_e"):
+        d = np.abs(np.asarray(a[k][:n]) - np.asarray(b[k][:n]))
+        scale = max(np.max(np.abs(b[k][:n])), 1e-300)
+        out[k] = {"max_abs": float(np.max(d)), "max_rel": float(np.max(d) / scale)}
+    out["points"] = [int(len(a["h"])), int(len(b["h"]))]
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--reps", type=int, default=None, help="timed repetitions per case (default 3, --quick 1)")
+    ap.add_argument("--quick", action="store_true", help="one repetition, H = 10 ms only, no traced runs")
+    ap.add_argument("--steps", default=None, help="communication steps in s, comma separated (default 0.01,0.001)")
+    ap.add_argument("--stop", type=float, default=STOP, help="simulated time [s] (default 100)")
+    ap.add_argument("--no-libcosim", action="store_true", help="skip case (c)")
+    ap.add_argument("--json", default=str(ROOT / "benchmarks" / "results.json"), help="results file")
+    args = ap.parse_args(argv)
+    reps = args.reps or (1 if args.quick else 3)
+    steps = [float(s) for s in (args.steps or ("0.01" if args.quick else "0.01,0.001")).split(",")]
+    traced = not args.quick
+    stop = args.stop
+
+    from cosim.build import build_fmus
+
+    have_master = master_available()
+    cases = [("a", "fmpy master (cosim.run)" if have_master else "plain fmpy loop (no master yet)",
+              run_master if have_master else run_plain),
+             ("a0", "minimal loop, raw FMI calls", run_plain),
+             ("b", "in process, no FMI", run_inprocess)]
+    if not args.no_libcosim:
+        cases.append(("c", "libcosim", run_libcosim))
+
+    info = machine()
+    print(f"machine: {info['cpu']}, {info['nproc']} cores, Python {info['python']}, "
+          f"fmpy {info['fmpy']}, libcosimpy {info['libcosimpy']}, commit {info.get('git')}")
+    print(f"closed loop {stop:g} s, reps {reps} (median), steps {', '.join(f'{h * 1e3:g} ms' for h in steps)}, "
+          f"load average {os.getloadavg()[0]:.2f}")
+    info["loadavg_start"] = os.getloadavg()
+    results = {"machine": info, "stop_s": stop, "reps": reps, "master": have_master, "runs": []}
+    tmp = Path(tempfile.mkdtemp(prefix="hfv-bench-"))
+    try:
+        t0 = time.perf_counter()
+        build_fmus(tmp)
+        results["build_s"] = time.perf_counter() - t0
+        for H in steps:
+            row = {"H": H, "cases": {}}
+            outs = {}
+            for key, label, fn in cases:
+                m, out = measure(fn, tmp, H, stop, reps, traced)
+                m["label"] = label
+                row["cases"][key] = m
+                outs[key] = out
+                print(f"  H = {H * 1e3:g} ms  ({key}) {label}: median {m['median_s']:.3f} s", flush=True)
+            a, b = row["cases"]["a"], row["cases"]["b"]
+            row["ratio_a_b"] = a["median_s"] / b["median_s"]
+            row["ratio_a0_b"] = row["cases"]["a0"]["median_s"] / b["median_s"]
+            if "c" in row["cases"]:
+                row["ratio_a_c"] = a["median_s"] / row["cases"]["c"]["median_s"]
+                row["final_c_vs_a"] = {k: float(outs["c"][k][-1] - outs["a"][k][-1]) for k in ("h", "V", "delta_e")}
+            row["a_vs_b"] = diff(outs["a"], outs["b"])
+            row["a0_vs_b"] = diff(outs["a0"], outs["b"])
+            results["runs"].append(row)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+    print()
+    hdr = (f"{'H':>6}  {'case':<4} {'':<32} {'median s':>9} {'min s':>8} {'cpu s':>7} {'RT factor':>10} "
+           f"{'heap MB':>8} {'RSS MB':>7}")
+    print(hdr)
+    print("-" * len(hdr))
+    for row in results["runs"]:
+        for key, m in row["cases"].items():
+            heap = "-" if m["heap_peak_mb"] is None else f"{m['heap_peak_mb']:.1f}"
+            print(f"{row['H'] * 1e3:>4g}ms  ({key:<2}) {m['label']:<32} {m['median_s']:>9.3f} {m['min_s']:>8.3f} "
+                  f"{m['cpu_median_s']:>7.3f} {m['rtf']:>9.1f}x {heap:>8} {m['maxrss_mb']:>7.0f}")
+        extra = f"  ratio (a)/(b) = {row['ratio_a_b']:.2f}   (a0)/(b) = {row['ratio_a0_b']:.2f}"
+        if "ratio_a_c" in row:
+            extra += f"   (a)/(c) = {row['ratio_a_c']:.2f}"
+        print(extra)
+        d = row["a_vs_b"]
+        print("  (a) vs (b) max |diff|: " + ", ".join(f"{k} {d[k]['max_abs']:.3g} (rel {d[k]['max_rel']:.2g})"
+                                               for k in ("h", "V", "delta_e")))
+        if "final_c_vs_a" in row:
+            print("  (c) - (a) at t = stop (Jacobi exchange in libcosim): "
+                  + ", ".join(f"{k} {v:.3g}" for k, v in row["final_c_vs_a"].items()))
+    info["loadavg_end"] = os.getloadavg()
+    print(f"load average at the end {info['loadavg_end'][0]:.2f} (figures from a loaded machine are not comparable)")
+    Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.json).write_text(json.dumps(results, indent=1))
+    print(f"\nwrote {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
