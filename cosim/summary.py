@@ -12,7 +12,10 @@ WATCH = ("gndsc.e_h", "pid.e_V", "gndsc.delta_e", "pid.Phi", "gndsc.m1", "gndsc.
 
 
 class SummaryObserver(Observer):
-    """Final tracking errors, peak control inputs and the first times m1 and m3 reached 1.
+    """Final tracking errors, peak control inputs, and when m1 and m3 came back to 1.
+
+    "Reached 1" is the paper's sense (Section VI: "in about 15 s, the signals m1 and m3 achieve one"):
+    the time from which the signal stays >= 0.999 to the end of the run, after it had dropped.
 
     Sees every output (``wants_all``), whatever ``--record`` keeps.
     """
@@ -26,6 +29,7 @@ class SummaryObserver(Observer):
         self.peak: Dict[str, float] = {}
         self.low: Dict[str, float] = {}
         self.reached: Dict[str, Optional[float]] = {"gndsc.m1": None, "gndsc.m3": None}
+        self.dropped: Dict[str, bool] = {"gndsc.m1": False, "gndsc.m3": False}
 
     def start(self, columns):
         self.idx = {c: k for k, c in enumerate(columns) if c in WATCH}
@@ -41,8 +45,14 @@ class SummaryObserver(Observer):
                 self.low[name] = min(self.low.get(name, math.inf), v)
         for name in self.reached:
             k = self.idx.get(name)
-            if k is not None and self.reached[name] is None and row[k] >= 1.0 - 1e-9:
-                self.reached[name] = t
+            if k is None:
+                continue
+            if row[k] >= 0.999:
+                if self.reached[name] is None:
+                    self.reached[name] = t
+            else:
+                self.dropped[name] = True
+                self.reached[name] = None
 
     def value(self, name: str) -> float:
         k = self.idx.get(name)
@@ -62,5 +72,10 @@ class SummaryObserver(Observer):
         for name, t in self.reached.items():
             if name in self.idx:
                 label = name.split(".")[1]
-                out.append(f"{label} reached 1 at t = {t:g} s" if t is not None else f"{label} never reached 1")
+                if t is None:
+                    out.append(f"{label} is below 1 at the end of the run")
+                elif self.dropped[name]:
+                    out.append(f"{label} back at 1 (>= 0.999 from then on) at t = {t:g} s")
+                else:
+                    out.append(f"{label} stayed at 1 throughout")
         return out

@@ -194,3 +194,20 @@ def test_nominal_scenario_100s_with_figures(capsys, fmu_dir, tmp_path):
     final = dict(zip(cols, data[-1]))
     assert abs(final["gndsc.e_h"]) < 10.0 and abs(final["pid.e_V"]) < 5.0
     assert len(list((tmp_path / "figs").glob("*.png"))) == 7
+
+
+def test_summary_reports_when_m_came_back_to_one():
+    """The summary's switching times follow the paper's sense: the time from which m stays at 1."""
+    from cosim.summary import SummaryObserver
+
+    obs = SummaryObserver()
+    obs.start(["gndsc.m1", "gndsc.m3"])
+    m1 = [1.0, 0.5, 0.0, 0.2, 1.0, 0.9995, 1.0]   # drops, comes back at t = 4
+    m3 = [1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0]      # never drops
+    for t, row in enumerate(zip(m1, m3)):
+        obs.observe(float(t), list(row))
+    text = "\n".join(obs.lines())
+    assert "m1 back at 1 (>= 0.999 from then on) at t = 4 s" in text
+    assert "m3 stayed at 1 throughout" in text
+    obs.observe(7.0, [0.5, 1.0])
+    assert "m1 is below 1 at the end of the run" in "\n".join(obs.lines())
