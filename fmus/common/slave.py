@@ -17,8 +17,9 @@ from __future__ import annotations
 import copy
 import datetime
 import math
+import operator
 from dataclasses import dataclass
-from typing import Any, Callable, Dict, Iterable, List, Optional, Sequence
+from typing import Any, Callable, Dict, Iterable, List, Optional, Sequence, Tuple
 
 import numpy as np
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real
@@ -69,6 +70,14 @@ class Bound:
         return f"{lb}{left}, {right}{rb}"
 
 
+_IMMUTABLE = (float, int, bool, str, type(None))
+
+
+def _copy(value):
+    """copy.deepcopy, without the call for the immutable scalars that hidden states mostly are."""
+    return value if type(value) in _IMMUTABLE else copy.deepcopy(value)
+
+
 POSITIVE = Bound(0.0, None, lo_strict=True)
 NONNEGATIVE = Bound(0.0, None)
 
@@ -103,12 +112,19 @@ class CoSimSlave(Fmi2Slave):
         self._eval_problem: Optional[str] = None
         self.time = 0.0
         self._vr_by_name: Dict[str, int] = {}
+        # fast paths (see _plain_real): Real variables with pythonfmu's default getter/setter
+        self._plain: Dict[int, str] = {}
+        self._real_getters: Dict[Tuple[int, ...], Any] = {}
+        self._cache_key = -1
 
     # ---- declaration -------------------------------------------------------------------------
     def _declare(self, var, start, unit, bound):
         if not hasattr(self, var.name):
             setattr(self, var.name, start)
+        plain = isinstance(var, Real) and var.getter is None and var.setter is None and "." not in var.name
         self.register_variable(var)
+        if plain:
+            self._plain[var.value_reference] = var.name
         self._vr_by_name[var.name] = var.value_reference
         if unit is not None:
             self._units[var.name] = unit
@@ -191,7 +207,16 @@ class CoSimSlave(Fmi2Slave):
         self.time = float(start_time)
 
     def set_real(self, vrs, values):
+        plain = self._plain
+        bad = self._bad_inputs
         for vr, value in zip(vrs, values):
+            name = plain.get(vr)
+            if name is not None and math.isfinite(value):
+                # fast path, same effect as below: a finite value for a plain Real
+                if bad:
+                    bad.pop(name, None)
+                setattr(self, name, value)
+                continue
             var = self.vars[vr]
             if not math.isfinite(value):
                 msg = f"{var.causality.name} {var.name} = {value}: expected a finite value"
@@ -236,7 +261,44 @@ class CoSimSlave(Fmi2Slave):
 
     def get_real(self, vrs):
         self._refresh()
-        return super().get_real(vrs)
+        key = tuple(vrs)
+        getter = self._real_getters.get(key)
+        if getter is None:
+            getter = self._real_getter(key)
+        if getter is False:
+            return super().get_real(vrs)
+        if len(key) == 1:
+            return [float(getter(self))]
+        return list(map(float, getter(self)))
+
+    def _real_getter(self, key: Tuple[int, ...]):
+        """One attrgetter for a batch of plain Real value references (False: use pythonfmu's loop,
+        which also raises for unknown or non-Real references)."""
+        plain = self._plain
+        if not key or any(vr not in plain for vr in key):
+            getter = False
+        else:
+            getter = operator.attrgetter(*(plain[vr] for vr in key))
+        if len(self._real_getters) < 256:
+            self._real_getters[key] = getter
+        return getter
+
+    def _structure(self):
+        """Cached names used on every step (the variables are all declared in __init__)."""
+        if self._cache_key != len(self.vars):
+            outputs = self._names(Fmi2Causality.output)
+            self._outputs = outputs
+            self._outputs_get = (operator.attrgetter(*outputs) if len(outputs) > 1
+                                 else (lambda o, _g=operator.attrgetter(*outputs): (_g(o),)) if outputs
+                                 else (lambda o: ()))
+            plain = [v.name for vr, v in self.vars.items() if vr in self._plain and v.setter is not None]
+            other = [v for vr, v in self.vars.items() if not (vr in self._plain and v.setter is not None)]
+            self._plain_names = plain
+            self._plain_get = (operator.attrgetter(*plain) if len(plain) > 1
+                               else (lambda o, _g=operator.attrgetter(*plain): (_g(o),)) if plain
+                               else (lambda o: ()))
+            self._other_vars = other
+            self._cache_key = len(self.vars)
 
     def _refuse(self, msg: str) -> bool:
         self.log(msg, status=Fmi2Status.error)
@@ -254,7 +316,7 @@ class CoSimSlave(Fmi2Slave):
         self._refresh()
         if self._eval_problem:
             return self._refuse(self._eval_problem)
-        saved = self._get_fmu_state()
+        saved = self._step_snapshot()
         err = self.advance(current_time, step_size)
         if err is None:
             self._stepped = True
@@ -262,18 +324,65 @@ class CoSimSlave(Fmi2Slave):
             self._refresh()
             err = self._nonfinite_output()
         if err is not None:
-            self._set_fmu_state(saved)
+            self._step_restore(saved)
             return self._refuse(f"step from t = {current_time} s with h = {step_size} s refused: {err}")
         self.time = current_time + step_size
         self._stepped = True
         return True
 
     def _nonfinite_output(self) -> Optional[str]:
-        for name in self._names(Fmi2Causality.output):
+        self._structure()
+        total = sum(self._outputs_get(self))
+        if total - total == 0.0:  # every output finite (an inf or nan makes the sum inf or nan)
+            return None
+        for name in self._outputs:
             value = getattr(self, name)
             if not math.isfinite(value):
                 return f"output {name} became {value}"
         return None
+
+    # ---- snapshot around a step ----------------------------------------------------------------
+    def _step_snapshot(self):
+        """What :meth:`_get_fmu_state` saves, kept in Python objects (no name dict, no lists of
+        arrays): the values of the variables, copies of the hidden state, the flags. A refused step
+        restores it with :meth:`_step_restore`, to the same effect as ``_set_fmu_state``."""
+        cls = type(self)
+        if cls._get_fmu_state is not CoSimSlave._get_fmu_state or cls._set_fmu_state is not CoSimSlave._set_fmu_state:
+            return self._get_fmu_state()  # a subclass saves more: use its own state
+        self._structure()
+        hidden = []
+        for a in self.hidden_state:
+            value = getattr(self, a)
+            if isinstance(value, np.ndarray):
+                hidden.append((a, True, value.copy()))
+            else:
+                hidden.append((a, False, _copy(value)))
+        return (self._plain_get(self), [v.getter() for v in self._other_vars], hidden,
+                (_copy(self.time), self._dirty, self._initialized, self._stepped),
+                dict(self._bad_inputs), list(self._param_problems))
+
+    def _step_restore(self, saved):
+        if isinstance(saved, dict):
+            self._set_fmu_state(saved)
+            return
+        values, others, hidden, flags, bad, problems = saved
+        for name, value in zip(self._plain_names, values):
+            setattr(self, name, value)
+        for v, value in zip(self._other_vars, others):
+            if v.setter is not None:
+                v.setter(value)
+        for a, is_array, value in hidden:
+            setattr(self, a, np.array(value, dtype=float) if is_array else _copy(value))
+        self.time, self._dirty, self._initialized, self._stepped = flags
+        self._bad_inputs = dict(bad)
+        self._param_problems = list(problems)
+        self._dirty = True  # outputs are recomputed from the restored inputs and states
+        self._state_restored()
+
+    def _state_restored(self) -> None:
+        """Hook called after every restore (setFMUstate and a refused step): drop caches derived
+        from the restored variables. Override this rather than ``_set_fmu_state``, which would
+        make every step take the full state snapshot."""
 
     # ---- FMU state ---------------------------------------------------------------------------
     def _get_fmu_state(self) -> Dict[str, Any]:
@@ -300,6 +409,7 @@ class CoSimSlave(Fmi2Slave):
         self._bad_inputs = dict(state.get("__bad_inputs__", {}))
         self._param_problems = list(state.get("__param_problems__", []))
         self._dirty = True  # outputs are recomputed from the restored inputs and states
+        self._state_restored()
 
     # ---- model description -----------------------------------------------------------------
     def to_xml(self, model_options: Dict[str, str] = dict()):

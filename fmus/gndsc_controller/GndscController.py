@@ -6,11 +6,12 @@ states (direct feedthrough, declared in the model structure); ``doStep`` then ad
 states over the step with the inputs held.
 """
 import dataclasses
+import operator
 
 import numpy as np
 
 from fmus.common.slave import Bound, CoSimSlave, NONNEGATIVE, POSITIVE
-from fmus.gndsc_controller.gndsc import Gndsc, GndscParams, Measurement
+from fmus.gndsc_controller.gndsc import Evaluation, Gndsc, GndscParams, Measurement
 
 _INT1 = Bound(1, None)
 
@@ -99,6 +100,10 @@ OUTPUTS = {
     "vartheta3": ("1", "robust gain estimate vartheta_3 (direct)", (), True),
 }
 
+#: the outputs that are fields of the evaluation, and one getter for all of them
+_EV_OUTPUTS = tuple(n for n in OUTPUTS if n in {f.name for f in dataclasses.fields(Evaluation)})
+_EV_GET = operator.attrgetter(*_EV_OUTPUTS)
+
 
 class GndscController(CoSimSlave):
     description = ("Global neural dynamic surface controller of the HFV attitude (Xu, Yang, Pan, "
@@ -146,8 +151,7 @@ class GndscController(CoSimSlave):
                 self._core, self._core_key = Gndsc(p), key
         return self._core
 
-    def _set_fmu_state(self, state):
-        super()._set_fmu_state(state)
+    def _state_restored(self):
         self._core = self._core_key = None  # rebuilt from the restored parameters
 
     def _measurement(self) -> Measurement:
@@ -161,17 +165,17 @@ class GndscController(CoSimSlave):
         y = self._measurement()
         ev = c.evaluate(self.xc, y)
         self._ev = ev
-        for name in OUTPUTS:
-            if hasattr(ev, name):
-                setattr(self, name, float(getattr(ev, name)))
-        self.x2d = float(self.xc[c.X2D])
-        self.x3d = float(self.xc[c.X3D])
+        for name, value in zip(_EV_OUTPUTS, _EV_GET(ev)):
+            setattr(self, name, float(value))
+        head = self.xc[:c.W].tolist()
+        self.x2d = head[c.X2D]
+        self.x3d = head[c.X3D]
         self.norm_w1, self.norm_w3 = c.norms(self.xc)
         indirect = c.p.design == 1
-        self.Wg1_hat = float(self.xc[c.WG1]) if indirect else 0.0
-        self.Wg3_hat = float(self.xc[c.WG3]) if indirect else 0.0
-        self.vartheta1 = 0.0 if indirect else float(self.xc[c.TH1])
-        self.vartheta3 = 0.0 if indirect else float(self.xc[c.TH3])
+        self.Wg1_hat = head[c.WG1] if indirect else 0.0
+        self.Wg3_hat = head[c.WG3] if indirect else 0.0
+        self.vartheta1 = 0.0 if indirect else head[c.TH1]
+        self.vartheta3 = 0.0 if indirect else head[c.TH3]
 
     def advance(self, t, h):
         c = self.core()

@@ -189,6 +189,26 @@ class Gndsc:
         self.Wg3_nom = pp.cbar * pp.CM_de / pp.Iyy
         self.Wg1_bounds = tuple(sorted((params.Wg_lo * self.Wg1_nom, params.Wg_hi * self.Wg1_nom)))
         self.Wg3_bounds = tuple(sorted((params.Wg_lo * self.Wg3_nom, params.Wg_hi * self.Wg3_nom)))
+        self._constants()
+
+    def _constants(self):
+        """Factors of :meth:`evaluate` that depend only on the parameters, each computed by the same
+        operations as in the methods it comes from (so the laws round exactly as they do)."""
+        p, pp = self.p, self.plant
+        P = p.Phi_bound
+        b = (pp.b1, pp.b2, pp.b3, pp.b4, pp.b5, pp.b6, pp.b7, pp.b8)
+        self._c = dict(
+            half_rho0=0.5 * pp.rho0, h0_ref=pp.h0_ref, hs=pp.hs, S=pp.S, m=pp.m, g=pp.g, cbar=pp.cbar,
+            Iyy=pp.Iyy, abs_zT=abs(pp.zT), abs_CL_0=abs(pp.CL_0), abs_CL_a=abs(pp.CL_a),
+            abs_CM_a2=abs(pp.CM_a2), abs_CM_a=abs(pp.CM_a), abs_CM_0=abs(pp.CM_0),
+            tb3=abs(b[0]) * P + abs(b[1]), tb2=abs(b[2]) * P + abs(b[3]),
+            tb1=abs(b[4]) * P + abs(b[5]), tb0=abs(b[6]) * P + abs(b[7]),
+            margin=p.fU_margin, neg_kh=-p.kh, kh=p.kh, neg_ki=-p.ki, ki=p.ki,
+            win=tuple((lo + hi, hi - lo) for lo, hi in ((p.x1_lo, p.x1_hi), (p.x2_lo, p.x2_hi),
+                                                        (p.x3_lo, p.x3_hi), (p.xdot1d_lo, p.xdot1d_hi),
+                                                        (p.xdot3d_lo, p.xdot3d_hi))),
+        )
+        self._hold = {}  # h -> (Ad, Bd, exp(-h/alpha2), exp(-h/alpha3)) of advance
 
     # ---- pieces -------------------------------------------------------------------------------
     def qbar(self, V: float, h: float) -> float:
@@ -238,39 +258,49 @@ class Gndsc:
         return s
 
     def evaluate(self, s: np.ndarray, y: Measurement) -> Evaluation:
-        p = self.p
+        # The laws below are those of f1U, f3U, thrust_bound, qbar, m and normalize, inlined with the
+        # parameter-only factors precomputed (_constants): the same operations in the same order.
+        p, c = self.p, self._c
         k1, k2, k3 = self.k
-        h_r, hdot_r, hddot_r = float(s[0]), float(s[1]), float(s[2])
-        V = y.V
-        qbar = self.qbar(V, y.h)
+        h_r, hdot_r, hddot_r, int_e_h, x2d, x3d, Wg1, Wg3, th1_hat, th3_hat = s[:self.W].tolist()
+        V, h = y.V, y.h
+        qbar = c["half_rho0"] * math.exp(-(h - c["h0_ref"]) / c["hs"]) * V * V
+        qS = qbar * c["S"]
         # FPA command (7) and its derivative (10)
-        e_h = y.h - h_r
-        gamma_d = (-p.kh * e_h - p.ki * float(s[self.IH]) + hdot_r) / V
-        gammadot_d = (-p.ki * e_h - p.kh * (V * math.sin(y.gamma) - hdot_r) + hddot_r) / V
+        e_h = h - h_r
+        gamma_d = (c["neg_kh"] * e_h - c["ki"] * int_e_h + hdot_r) / V
+        gammadot_d = (c["neg_ki"] * e_h - c["kh"] * (V * math.sin(y.gamma) - hdot_r) + hddot_r) / V
         x1, x2, x3 = y.gamma, y.theta, y.q
-        xb1 = normalize(x1, p.x1_lo, p.x1_hi)
-        xb2 = normalize(x2, p.x2_lo, p.x2_hi)
-        xb3 = normalize(x3, p.x3_lo, p.x3_hi)
+        (w1s, w1d), (w2s, w2d), (w3s, w3d), (w4s, w4d), (w5s, w5d) = c["win"]
+        xb1 = (2.0 * x1 - w1s) / w1d
+        xb2 = (2.0 * x2 - w2s) / w2d
+        xb3 = (2.0 * x3 - w3s) / w3d
         x1t = x1 - gamma_d
-        x2d, x3d = float(s[self.X2D]), float(s[self.X3D])
         n1 = self.nn1.size
         w1 = s[self.W:self.W + n1]
         w3 = s[self.W + n1:]
         alpha = x2 - x1
-        f1U = self.f1U(V, qbar, x1)
-        f3U = self.f3U(qbar, alpha)
+        # bounds f1U (Assumption 3) and f3U
+        m_ = c["m"]
+        f1U = c["margin"] * (qS * (c["abs_CL_0"] + c["abs_CL_a"] * abs(x1)) / (m_ * V) + c["g"] / V)
+        a = abs(alpha)
+        tb = c["tb3"] * a ** 3 + c["tb2"] * a ** 2 + c["tb1"] * a + c["tb0"]
+        m0 = qS * c["cbar"] * (c["abs_CM_a2"] * a * a + c["abs_CM_a"] * a + c["abs_CM_0"])
+        f3U = c["margin"] * (c["abs_zT"] * tb + m0) / c["Iyy"]
+        B = self.B if p.switching else None
+        tanh = math.tanh
 
         if p.design == INDIRECT:
             # Step 1: (23)-(25), adaptation (28)-(29)
-            m1 = self.m(xb1)
+            m1 = 1.0 * B(xb1) if B else 1.0
             th1 = self.nn1([xb1])
             u1N = float(w1 @ th1)
-            u1r = f1U * math.tanh(x1t * f1U / p.w1)
-            theta_g1 = qbar * self.plant.S / V
-            g1_hat = float(s[self.WG1]) * theta_g1
+            u1r = f1U * tanh(x1t * f1U / p.w1)
+            theta_g1 = qS / V
+            g1_hat = Wg1 * theta_g1
             x2c = (-k1 * x1t + gammadot_d - m1 * u1N - (1.0 - m1) * u1r) / g1_hat
             dw1 = p.ind_Gamma_f * (th1 * (x1t * m1) - p.ind_delta_f * w1)
-            dWg1 = p.ind_gamma_g * (theta_g1 * x1t * x2c - p.ind_delta_g * float(s[self.WG1]))
+            dWg1 = p.ind_gamma_g * (theta_g1 * x1t * x2c - p.ind_delta_g * Wg1)
             # Step 2: (31)
             xdot2d = (x2c - x2d) / p.alpha2
             x2t = x2 - x2d
@@ -278,29 +308,29 @@ class Gndsc:
             # Step 3: (36)-(38), adaptation (40)-(41)
             xdot3d = (x3c - x3d) / p.alpha3
             x3t = x3 - x3d
-            m3 = self.m(xb1, xb2, xb3)
+            m3 = 1.0 * B(xb1) * B(xb2) * B(xb3) if B else 1.0
             th3 = self.nn3([xb1, xb2, xb3])
             u3N = float(w3 @ th3)
-            u3r = f3U * math.tanh(x3t * f3U / p.w3)
-            theta_g3 = qbar * self.plant.S
-            g3_hat = float(s[self.WG3]) * theta_g3
+            u3r = f3U * tanh(x3t * f3U / p.w3)
+            theta_g3 = qS
+            g3_hat = Wg3 * theta_g3
             u = (-k3 * x3t + xdot3d - m3 * u3N - (1.0 - m3) * u3r) / g3_hat
             dw3 = p.ind_Gamma_f * (th3 * (x3t * m3) - p.ind_delta_f * w3)
-            dWg3 = p.ind_gamma_g * (theta_g3 * x3t * u - p.ind_delta_g * float(s[self.WG3]))
+            dWg3 = p.ind_gamma_g * (theta_g3 * x3t * u - p.ind_delta_g * Wg3)
             dth1 = dth3 = 0.0
         else:
             # Step 1: (59)-(61), adaptation (64)-(65)
-            xb1d = normalize(gammadot_d, p.xdot1d_lo, p.xdot1d_hi)
-            m1 = self.m(xb1, xb1d)
+            xb1d = (2.0 * gammadot_d - w4s) / w4d
+            m1 = 1.0 * B(xb1) * B(xb1d) if B else 1.0
             th1 = self.nn1([xb1, xb1d])
             u1N = float(w1 @ th1)
             H1 = f1U + abs(gammadot_d)
             chi1 = H1 * x1t
-            t1 = math.tanh(chi1 / p.w1)
-            u1r = float(s[self.TH1]) * H1 * t1
+            t1 = tanh(chi1 / p.w1)
+            u1r = th1_hat * H1 * t1
             x2c = -k1 * x1t - m1 * u1N - (1.0 - m1) * u1r
             dw1 = p.dir_Gamma * (th1 * (m1 * x1t) - p.dir_delta_f * w1)
-            dth1 = p.dir_rho * ((1.0 - m1) * chi1 * t1 - p.dir_delta * float(s[self.TH1]))
+            dth1 = p.dir_rho * ((1.0 - m1) * chi1 * t1 - p.dir_delta * th1_hat)
             # Step 2: (69)
             xdot2d = (x2c - x2d) / p.alpha2
             x2t = x2 - x2d
@@ -308,46 +338,53 @@ class Gndsc:
             # Step 3: (77)-(79), adaptation (80)-(81)
             xdot3d = (x3c - x3d) / p.alpha3
             x3t = x3 - x3d
-            xb3d = normalize(xdot3d, p.xdot3d_lo, p.xdot3d_hi)
-            m3 = self.m(xb1, xb2, xb3, xb3d)
+            xb3d = (2.0 * xdot3d - w5s) / w5d
+            m3 = 1.0 * B(xb1) * B(xb2) * B(xb3) * B(xb3d) if B else 1.0
             th3 = self.nn3([xb1, xb2, xb3, xb3d])
             u3N = float(w3 @ th3)
             H3 = f3U + abs(xdot3d)
             chi3 = H3 * x3t
-            t3 = math.tanh(chi3 / p.w3)
-            u3r = float(s[self.TH3]) * H3 * t3
+            t3 = tanh(chi3 / p.w3)
+            u3r = th3_hat * H3 * t3
             u = k3 * x3t + x2t - m3 * u3N + (1.0 - m3) * u3r
             dw3 = -p.dir_Gamma * (th3 * (m3 * x3t) + p.dir_delta_f * w3)
-            dth3 = p.dir_rho * ((1.0 - m3) * chi3 * t3 - p.dir_delta * float(s[self.TH3]))
+            dth3 = p.dir_rho * ((1.0 - m3) * chi3 * t3 - p.dir_delta * th3_hat)
             dWg1 = dWg3 = 0.0
 
-        return Evaluation(delta_e=u, h_r=h_r, e_h=e_h, gamma_d=gamma_d, gammadot_d=gammadot_d,
-                          x1t=x1t, x2c=x2c, x2t=x2t, x3c=x3c, x3t=x3t, xdot2d=xdot2d, xdot3d=xdot3d,
-                          m1=m1, m3=m3, u1N=u1N, u3N=u3N, u1r=u1r, u3r=u3r,
-                          dw1=dw1, dw3=dw3, dWg1=dWg1, dWg3=dWg3, dth1=dth1, dth3=dth3)
+        return Evaluation(u, h_r, e_h, gamma_d, gammadot_d, x1t, x2c, x2t, x3c, x3t, xdot2d, xdot3d,
+                          m1, m3, u1N, u3N, u1r, u3r, dw1, dw3, dWg1, dWg3, dth1, dth3)
 
     def advance(self, s: np.ndarray, ev: Evaluation, y: Measurement, h: float) -> np.ndarray:
         """State after one sample time h with the measurement y held."""
         p = self.p
+        hold = self._hold.get(h)
+        if hold is None:
+            Ad, Bd = prefilter.discrete(float(p.wn1), float(p.wn2), float(p.zeta), float(h))
+            hold = (Ad, Bd, math.exp(-h / p.alpha2), math.exp(-h / p.alpha3))
+            if len(self._hold) < 64:
+                self._hold[h] = hold
+        Ad, Bd, e2, e3 = hold
+        _, _, _, int_e_h, x2d, x3d, Wg1, Wg3, th1_hat, th3_hat = s[:self.W].tolist()
         n = s.copy()
-        n[self.R] = prefilter.step(s[self.R], y.h_cmd, h, p.wn1, p.wn2, p.zeta)
-        n[self.IH] = s[self.IH] + h * ev.e_h
-        n[self.X2D] = ev.x2c + (s[self.X2D] - ev.x2c) * math.exp(-h / p.alpha2)
-        n[self.X3D] = ev.x3c + (s[self.X3D] - ev.x3c) * math.exp(-h / p.alpha3)
+        n[self.R] = Ad @ s[self.R] + Bd * y.h_cmd  # prefilter.step
+        if p.design == INDIRECT:
+            Wg1 = project(Wg1, ev.dWg1, h, *self.Wg1_bounds)
+            Wg3 = project(Wg3, ev.dWg3, h, *self.Wg3_bounds)
+        else:
+            th1_hat = th1_hat + h * ev.dth1
+            th3_hat = th3_hat + h * ev.dth3
+        n[self.IH:self.W] = (int_e_h + h * ev.e_h, ev.x2c + (x2d - ev.x2c) * e2, ev.x3c + (x3d - ev.x3c) * e3,
+                             Wg1, Wg3, th1_hat, th3_hat)
         n1 = self.nn1.size
         n[self.W:self.W + n1] += h * ev.dw1
         n[self.W + n1:] += h * ev.dw3
-        if p.design == INDIRECT:
-            n[self.WG1] = project(s[self.WG1], ev.dWg1, h, *self.Wg1_bounds)
-            n[self.WG3] = project(s[self.WG3], ev.dWg3, h, *self.Wg3_bounds)
-        else:
-            n[self.TH1] = s[self.TH1] + h * ev.dth1
-            n[self.TH3] = s[self.TH3] + h * ev.dth3
         return n
 
     def norms(self, s: np.ndarray) -> Tuple[float, float]:
+        # np.linalg.norm of a 1-D float array is sqrt(x.dot(x)): the same, without its dispatch
         n1 = self.nn1.size
-        return float(np.linalg.norm(s[self.W:self.W + n1])), float(np.linalg.norm(s[self.W + n1:]))
+        w1, w3 = s[self.W:self.W + n1], s[self.W + n1:]
+        return math.sqrt(w1.dot(w1)), math.sqrt(w3.dot(w3))
 
 
 def proj(p_hat: float, tau: float, lo: float, hi: float) -> float:

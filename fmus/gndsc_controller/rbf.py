@@ -27,13 +27,34 @@ class RbfGrid:
         self.scale = (1.0 / (math.sqrt(2.0 * math.pi) * float(np.exp(np.mean(np.log(self.sigma)))))
                       if prefactor else 1.0)
         self._inv2s2 = [1.0 / (2.0 * s * s) for s in self.sigma]
+        # every 1-D factor in one pass: exp(-k_d (x_d - c_d)^2) over the concatenated centres
+        self._dim = np.repeat(np.arange(len(self.nodes)), self.nodes)
+        self._c = np.concatenate(self.centres)
+        self._nk = np.concatenate([np.full(n, -k) for n, k in zip(self.nodes, self._inv2s2)])
+        ends = np.cumsum(self.nodes).tolist()
+        self._parts = [slice(a, b) for a, b in zip([0] + ends[:-1], ends)]
 
     def __call__(self, xbar: Sequence[float]) -> np.ndarray:
-        theta = None
-        for c, k, x in zip(self.centres, self._inv2s2, xbar):
-            f = np.exp(-k * (x - c) ** 2)
-            theta = f if theta is None else np.multiply.outer(theta, f)
-        return self.scale * theta.ravel()
+        # The same elementwise operations as exp(-k * (x - c) ** 2) per input, in one array.
+        if len(self._parts) == 1:
+            (x,) = xbar
+            d = float(x) - self._c
+        else:
+            d = np.array(xbar, dtype=float)[self._dim]
+            d -= self._c
+        d *= d
+        d *= self._nk
+        e = np.exp(d)
+        parts = self._parts
+        if len(parts) == 1:
+            theta = e
+        else:
+            outer = np.multiply.outer
+            theta = e[parts[0]]
+            for sl in parts[1:]:
+                theta = outer(theta, e[sl])
+            theta = theta.ravel()
+        return theta if self.scale == 1.0 else self.scale * theta
 
     def centre(self, i: int) -> np.ndarray:
         """Centre of node i in normalized coordinates (same ordering as the basis vector)."""

@@ -8,6 +8,7 @@ current state and the current (clipped, if ``limits``) inputs, so ``T`` and ``My
 directly on the inputs.
 """
 import math
+import operator
 
 from fmus.common.slave import Bound, CoSimSlave, POSITIVE
 from fmus.hfv_plant.model import H_CRUISE, V_CRUISE, PlantParams, forces, integrate, trim
@@ -19,6 +20,7 @@ TRIM_ALPHA, TRIM_DELTA_E, TRIM_PHI = trim(V_CRUISE, H_CRUISE)
 PERTURBATION = Bound(-1.0, None, lo_strict=True)
 PERTURBATIONS = ("dCL", "dCD", "dCM", "dCMde", "dT")
 STATE = ("V", "h", "alpha", "gamma", "q")
+_PERTURBATIONS_GET = operator.attrgetter(*PERTURBATIONS)
 
 
 class HfvPlant(CoSimSlave):
@@ -80,15 +82,20 @@ class HfvPlant(CoSimSlave):
 
         self.x_V, self.x_h, self.x_alpha, self.x_gamma, self.x_q = V_CRUISE, H_CRUISE, 3.5 * deg, 0.0, 0.0
         self._pkey = None
+        self._praw = None
         self._plant = PlantParams().coefficients()
 
     # ---- helpers -------------------------------------------------------------------------------
     def _coefficients(self):
         """Effective plant coefficients for the current perturbation parameters (cached)."""
-        key = tuple(float(getattr(self, n)) for n in PERTURBATIONS)
+        raw = _PERTURBATIONS_GET(self)
+        if raw == self._praw:  # the same values as last time (cheaper than converting them again)
+            return self._plant
+        key = tuple(float(v) for v in raw)
         if key != self._pkey:
             self._plant = PlantParams(**dict(zip(PERTURBATIONS, key))).coefficients()
             self._pkey = key
+        self._praw = raw
         return self._plant
 
     def _inputs(self):

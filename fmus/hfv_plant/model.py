@@ -363,10 +363,46 @@ def integrate(state: Sequence[float], delta_e: float, Phi: float, H: float, dt_m
     c = _coeffs(p)
     n = substeps(H, dt_max)
     dt = H / n
-    x = tuple(float(v) for v in state)
+    x0, x1, x2, x3, x4 = (float(v) for v in state)
+    return _rk4_steps(x0, x1, x2, x3, x4, delta_e, Phi, dt, n, c)
+
+
+def _rk4_steps(x0: float, x1: float, x2: float, x3: float, x4: float, delta_e: float, Phi: float,
+               dt: float, n: int, c: PlantCoeffs) -> State:
+    """``n`` calls of :func:`rk4_step` with :func:`derivatives` inlined: the same operations in the
+    same order (so the same rounding), without the per-stage calls, tuples and coefficient unpacking.
+    Only the factors that are constant over the horizon are hoisted, each computed as before."""
+    (m, Iyy, S, cbar, zT, rho0, h0r, hs, g, CL_0, CL_a, CD_0, CD_a, CD_a2,
+     CM_0, CM_a, CM_a2, CM_de, b1, b2, b3, b4, b5, b6, b7, b8) = c
+    exp, sin, cos = math.exp, math.sin, math.cos
+    half_rho0 = 0.5 * rho0
+    tp1, tp2, tp3, tp4 = b1 * Phi + b2, b3 * Phi + b4, b5 * Phi + b6, b7 * Phi + b8
+    m_de = CM_de * delta_e
+    h2 = 0.5 * dt
+    s6 = dt / 6.0
+
+    def f(V, h, alpha, gamma, q):
+        qS = half_rho0 * exp(-(h - h0r) / hs) * V * V * S
+        a2 = alpha * alpha
+        T = tp1 * a2 * alpha + tp2 * a2 + tp3 * alpha + tp4
+        L = qS * (CL_0 + CL_a * alpha)
+        sa, ca = sin(alpha), cos(alpha)
+        sg = sin(gamma)
+        gd = (L + T * sa) / (m * V) - g * cos(gamma) / V
+        return ((T * ca - qS * (CD_a2 * a2 + CD_a * alpha + CD_0)) / m - g * sg, V * sg, q - gd, gd,
+                (zT * T + qS * cbar * (CM_a2 * a2 + CM_a * alpha + CM_0 + m_de)) / Iyy)
+
     for _ in range(n):
-        x = rk4_step(x, delta_e, Phi, dt, c)
-    return x
+        k10, k11, k12, k13, k14 = f(x0, x1, x2, x3, x4)
+        k20, k21, k22, k23, k24 = f(x0 + h2 * k10, x1 + h2 * k11, x2 + h2 * k12, x3 + h2 * k13, x4 + h2 * k14)
+        k30, k31, k32, k33, k34 = f(x0 + h2 * k20, x1 + h2 * k21, x2 + h2 * k22, x3 + h2 * k23, x4 + h2 * k24)
+        k40, k41, k42, k43, k44 = f(x0 + dt * k30, x1 + dt * k31, x2 + dt * k32, x3 + dt * k33, x4 + dt * k34)
+        x0, x1, x2, x3, x4 = (x0 + s6 * (k10 + 2.0 * (k20 + k30) + k40),
+                              x1 + s6 * (k11 + 2.0 * (k21 + k31) + k41),
+                              x2 + s6 * (k12 + 2.0 * (k22 + k32) + k42),
+                              x3 + s6 * (k13 + 2.0 * (k23 + k33) + k43),
+                              x4 + s6 * (k14 + 2.0 * (k24 + k34) + k44))
+    return (x0, x1, x2, x3, x4)
 
 
 def trim(V: float = V_CRUISE, h: float = H_CRUISE, p: Params = NOMINAL,

@@ -41,7 +41,10 @@ class VelocityPid(CoSimSlave):
         return []
 
     def _gains(self):
-        return PidGains(self.Kp, self.Ki, self.Kd, self.T_f, bool(self.limits), self.Phi_min, self.Phi_max)
+        key = (self.Kp, self.Ki, self.Kd, self.T_f, bool(self.limits), self.Phi_min, self.Phi_max)
+        if key != self.__dict__.get("_gains_key"):  # built once per parameter set, not twice a step
+            self._gains_cache, self._gains_key = PidGains(*key), key
+        return self._gains_cache
 
     def initialize(self):
         self.r = np.array([self.V, 0.0, 0.0])
