@@ -541,3 +541,4 @@ def test_missing_runtime_package_fails_cleanly(fmu_dir, name, blocked, tmp_path)
     assert r.returncode == 3, out                            # a handled failure, not a signal
     assert "INSTANTIATE FAILED" in r.stdout
     assert f"No module named '{blocked}" in out, out        # the cause is named
+    assert "need numpy>=1.26 and scipy>=1.11 in the Python 3.11" in out, out  # and what to install
