@@ -5,6 +5,7 @@ outputs at a communication point are the control law evaluated on the current in
 states (direct feedthrough, declared in the model structure); ``doStep`` then advances the internal
 states over the step with the inputs held.
 """
+import fmus.common  # noqa: F401  (first: checks the run-time requirements with a clear message)
 import dataclasses
 import operator
 

@@ -7,6 +7,7 @@ The diagnostic outputs (thrust, drag, lift, pitch moment, dynamic pressure) are 
 current state and the current (clipped, if ``limits``) inputs, so ``T`` and ``Myy`` do depend
 directly on the inputs.
 """
+import fmus.common  # noqa: F401  (first: checks the run-time requirements with a clear message)
 import math
 import operator
 

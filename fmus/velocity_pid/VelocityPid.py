@@ -1,4 +1,5 @@
 """VelocityPid FMU: the velocity PID of Section VI as an FMI 2.0 co-simulation slave."""
+import fmus.common  # noqa: F401  (first: checks the run-time requirements with a clear message)
 import numpy as np
 
 from fmus.common.prefilter import step as prefilter_step
