@@ -307,3 +307,126 @@ class Algorithm:
             op = self._set_op(i, self._all_in[i])
             self._plans[key] = op
         return op
+
+
+# ---- rollback: step-doubling error estimate with FMU-state rollback ----------------------------
+def rollback_levels(h: float, min_step: Optional[float], tol: float) -> int:
+    """Number ``k`` of halvings allowed below the base step ``h`` (``min_step = h / 2**k``, k >= 1)."""
+    if isinstance(tol, bool) or not isinstance(tol, (int, float)) or not (math.isfinite(tol) and tol > 0.0):
+        raise CosimError(f"rollback tolerance {tol!r}: expected a finite value > 0")
+    if min_step is None:
+        return DEFAULT_ROLLBACK_LEVELS
+    if not (isinstance(min_step, (int, float)) and math.isfinite(min_step) and 0.0 < min_step < h):
+        raise CosimError(f"min step {min_step!r} s: expected a finite value > 0 and below the step {h!r} s")
+    k = round(math.log2(h / min_step))
+    if not (1 <= k <= MAX_ROLLBACK_LEVELS) or h / 2.0 ** k != min_step:
+        raise CosimError(f"min step {min_step!r} s is not the step {h!r} s divided by a power of two "
+                         f"(2 to 2^{MAX_ROLLBACK_LEVELS})")
+    return k
+
+
+DEFAULT_ROLLBACK_LEVELS = 4  # default min step: h / 16
+MAX_ROLLBACK_LEVELS = 30
+
+
+class Rollback:
+    """Uniform stepping with a step-doubling error estimate and FMU-state rollback.
+
+    Time is counted in integer units of the minimum step ``hmin = h / 2**levels``: point ``m`` is
+    at ``start + m*hmin`` (a step of ``s`` units from ``m`` is taken as ``algo.step`` at
+    ``n = m // s`` with the step ``s*hmin``, so times are the exact binary fractions a plain run
+    with that step computes, never a running sum).
+
+    A step of ``s > 1`` units from point ``m`` (after the exchange at ``m``): save every slave's
+    state and the master's values, take two steps of ``s/2`` (with the scheme's exchange at the
+    midpoint), restore, take one step of ``s``; the estimate is
+    ``max_j |y_s[j] - y_s/2[j]| / max(nominal[j], |y_s/2[j]|)`` over the ``watch`` outputs. At or
+    below ``tol`` the single step is kept (it is the state the slaves are in). Above, the states are
+    restored and both halves are taken the same way (a rejection). A step of the minimum size is
+    taken without an estimate (``strict``: an estimate above ``tol`` whose halves are minimum steps
+    is an error instead).
+    """
+
+    def __init__(self, algo: "Algorithm", start: float, h: float, levels: int, tol: float,
+                 watch: Sequence[Tuple[int, int]], nominal: Sequence[float], strict: bool = False):
+        if any(d != 1 for d in algo.dec):
+            raise CosimError("rollback runs every instance at the base step: it cannot be combined with "
+                             "--fmu-step multi-rate steps")
+        self.algo, self.start, self.h, self.levels, self.tol, self.strict = algo, start, h, levels, tol, strict
+        self.units = 1 << levels  # base step in minimum steps
+        self.hmin = h / self.units  # exact: a power-of-two scaling
+        self.watch_s = np.array([w[0] for w in watch], dtype=int)
+        self.watch_o = np.array([w[1] for w in watch], dtype=int)
+        self.nominal = np.asarray(nominal, dtype=float)
+        self.rejected = 0
+        self.estimates = 0
+        self.taken: Dict[int, int] = {}  # step size in minimum steps -> steps kept
+        self.base_estimates: List[float] = []
+
+    def _outputs(self) -> np.ndarray:
+        v = self.algo.values
+        return np.array([v[s][o] for s, o in zip(self.watch_s, self.watch_o)])
+
+    def _take(self, m: int, s: int) -> None:
+        algo = self.algo
+        algo.step(m // s, m // s + 1, self.start, s * self.hmin)
+        algo.exchange(0, self.start + (m + s) * self.hmin, final=True)
+
+    def _save(self):
+        return [sl.get_state() for sl in self.algo.slaves], [v.copy() for v in self.algo.values]
+
+    def _restore(self, saved) -> None:
+        states, values = saved
+        for sl, st in zip(self.algo.slaves, states):
+            sl.set_state(st)
+        for dst, src in zip(self.algo.values, values):
+            dst[:] = src
+
+    def _free(self, saved) -> None:
+        for sl, st in zip(self.algo.slaves, saved[0]):
+            sl.free_state(st)
+
+    def base_step(self, k: int) -> None:
+        """Advance from base point ``k`` to ``k + 1`` (the exchange at ``k`` is done)."""
+        self.advance(k * self.units, self.units, base=True)
+
+    def advance(self, m: int, s: int, base: bool = False) -> None:
+        if s == 1:
+            self._take(m, 1)
+            self.taken[1] = self.taken.get(1, 0) + 1
+            return
+        half = s // 2
+        saved = self._save()
+        try:
+            self._take(m, half)
+            self._take(m + half, half)
+            fine = self._outputs()
+            self._restore(saved)
+            self._take(m, s)
+            coarse = self._outputs()
+            err = float(np.max(np.abs(coarse - fine) / np.maximum(self.nominal, np.abs(fine)), initial=0.0))
+            if err != err:
+                err = math.inf
+            self.estimates += 1
+            if base:
+                self.base_estimates.append(err)
+            if err <= self.tol:
+                self.taken[s] = self.taken.get(s, 0) + 1
+                return
+            if self.strict and half == 1:
+                t = self.start + m * self.hmin
+                raise CosimError(f"rollback: error estimate {err:.3g} > tolerance {self.tol:g} at t = {t:.10g} s "
+                                 f"with the minimum step {self.hmin:g} s", time=t)
+            self._restore(saved)
+        finally:
+            self._free(saved)
+        self.rejected += 1
+        self.advance(m, half)
+        self.advance(m + half, half)
+
+    def stats(self) -> Dict[str, object]:
+        smallest = min(self.taken) if self.taken else self.units
+        return {"tol": self.tol, "min_step": self.hmin, "rejected": self.rejected, "estimates": self.estimates,
+                "smallest_step": smallest * self.hmin,
+                "steps_by_size": {s * self.hmin: c for s, c in sorted(self.taken.items(), reverse=True)},
+                "base_estimates": np.array(self.base_estimates)}

@@ -47,7 +47,9 @@ def _execution(args):
     return Execution(args.system, fmu_dir=args.fmus, step=args.step, fmu_steps=fmu_steps, scheme=scheme,
                      order=order.split(",") if order else None, start=args.start, stop=args.stop,
                      output_interval=getattr(args, "output_interval", None), set=sets or None,
-                     record=getattr(args, "record", None), build="stale")
+                     record=getattr(args, "record", None), build="stale",
+                     rollback_tol=getattr(args, "rollback_tol", None), min_step=getattr(args, "min_step", None),
+                     rollback_strict=getattr(args, "rollback_strict", False))
 
 
 def _cmd_run(args) -> int:
@@ -69,7 +71,10 @@ def _cmd_run(args) -> int:
     try:
         res = ex.run(out=args.out, observers=[summary], keep=False, progress=progress)
         wall = res.stats.get("wall_s", math.nan)
-        print(f"done in {wall:.2f} s wall time ({res.stats['steps']} steps)", file=sys.stderr)
+        rb = res.stats.get("rollback")
+        extra = "" if rb is None else (f"; rollback: {rb['rejected']} rejected of {rb['estimates']} estimates, "
+                                      f"smallest step {rb['smallest_step']:g} s")
+        print(f"done in {wall:.2f} s wall time ({res.stats['steps']} steps{extra})", file=sys.stderr)
     except CosimError as e:
         print(f"hfv-cosim run: error: {e} (rows up to the failure are in {args.out})", file=sys.stderr)
         status = 1
@@ -134,6 +139,13 @@ def _add_system_options(p: argparse.ArgumentParser, scheme: bool = True) -> None
         g.add_argument("--scheme", choices=("dependency", "jacobi", "gauss-seidel"), default="dependency",
                        help="dependency-ordered exchange (default), Jacobi, or Gauss-Seidel")
         g.add_argument("--order", metavar="A,B,C", help="Gauss-Seidel order of the instances (default: system order)")
+        g.add_argument("--rollback-tol", type=float, metavar="TOL",
+                       help="step-doubling error estimate on the connected outputs (scaled by max(nominal, |y|)): "
+                       "a step whose estimate exceeds TOL is rolled back (FMU state) and taken as two halves")
+        g.add_argument("--min-step", type=float, metavar="H", help="smallest step of --rollback-tol, --step/2^k "
+                       "(default --step/16); minimum steps are taken without an estimate")
+        g.add_argument("--rollback-strict", action="store_true",
+                       help="with --rollback-tol: an estimate above TOL at the minimum step is an error")
     g.add_argument("--start", type=float, metavar="T", help="start time [s] (default 0)")
     g.add_argument("--stop", type=float, metavar="T", help="stop time [s] (default 100)")
 

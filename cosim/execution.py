@@ -28,7 +28,7 @@ from typing import Dict, Iterable, List, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 
-from cosim.algorithm import Algorithm, Link, Scheme, count_steps, decimation
+from cosim.algorithm import Algorithm, Link, Rollback, Scheme, count_steps, decimation, rollback_levels
 from cosim.errors import CosimError
 from cosim.recorder import CsvRecorder, MemoryRecorder, Observer
 from cosim.structure import (DEFAULT_SSD, Experiment, ParameterBinding, System, binding_from_text,
@@ -166,6 +166,17 @@ class FmuSlave:
             raise self._fail(f"fmi2DoStep (h = {h:.10g} s)", e, t) from None
         self.time = t + h
 
+    # ---- FMU state (rollback) --------------------------------------------------------------------
+    def get_state(self):
+        return self.call("fmi2GetFMUstate", self.fmu.getFMUstate, t=self.time), self.time
+
+    def set_state(self, saved):
+        self.call("fmi2SetFMUstate", self.fmu.setFMUstate, saved[0], t=saved[1])
+        self.time = saved[1]
+
+    def free_state(self, saved):
+        self.call("fmi2FreeFMUstate", self.fmu.freeFMUstate, saved[0], t=self.time)
+
     def close(self):
         if self.component is not None:
             try:
@@ -292,7 +303,9 @@ class Execution:
                  start: Optional[float] = None, stop: Optional[float] = None,
                  output_interval: Optional[float] = None,
                  set: Optional[Mapping[str, object] | Sequence[str]] = None,
-                 record: Optional[Sequence[str]] = None, build: bool | str = True):
+                 record: Optional[Sequence[str]] = None, build: bool | str = True,
+                 rollback_tol: Optional[float] = None, min_step: Optional[float] = None,
+                 rollback_strict: bool = False):
         self._tmp = None
         if isinstance(system, System):
             sysobj, sys_path = system, None
@@ -363,11 +376,44 @@ class Execution:
         self.columns = _select(self.all_columns, record)
         self._slot = {col: k for k, col in enumerate(self.all_columns)}
 
+        # rollback (step-doubling estimate): uniform steps only
+        self.rollback_tol = rollback_tol
+        self.rollback_strict = bool(rollback_strict)
+        self.rollback_levels = None
+        if rollback_tol is None:
+            if min_step is not None:
+                raise CosimError("min step: only used with a rollback tolerance (--rollback-tol)")
+        else:
+            self.rollback_levels = rollback_levels(self.h, min_step, rollback_tol)
+            if any(d != 1 for d in self.decimations):
+                raise CosimError("rollback runs every instance at the base step: it cannot be combined "
+                                 "with --fmu-step multi-rate steps")
+            for n in names:
+                if not self.descriptions[n].coSimulation.canGetAndSetFMUstate:
+                    raise CosimError(f"{n}: FMU {self.paths[n].name} cannot get and set its state: no rollback")
+
     def _links(self) -> List[Link]:
         names = self.system.names()
         return [Link(names.index(c.start_element), self.outputs[c.start_element].index(c.start_connector),
                      names.index(c.end_element), self.inputs[c.end_element].index(c.end_connector))
                 for c in self.system.connections]
+
+    def _watch(self, slaves):
+        """Outputs of the rollback estimate: the connected outputs (all outputs when nothing is
+        connected) and their scales: the declared nominal value, else 1."""
+        links = self._links()
+        watch = sorted({(ln.src, ln.src_out) for ln in links}) or [
+            (i, o) for i, s in enumerate(slaves) for o in range(len(s.output_names))]
+        nominal = []
+        for i, o in watch:
+            name = slaves[i].output_names[o]
+            v = next(x for x in slaves[i].md.modelVariables if x.name == name)
+            try:
+                nom = abs(float(v.nominal)) if getattr(v, "nominal", None) is not None else 1.0
+            except (TypeError, ValueError):
+                nom = 1.0
+            nominal.append(nom if nom > 0 and math.isfinite(nom) else 1.0)
+        return watch, nominal
 
     def run(self, out: Optional[Path | str] = None, observers: Sequence[Observer] = (), keep: bool = True,
             progress: bool = False) -> Result:
@@ -426,9 +472,14 @@ class Execution:
                 bar.set_postfix_str(f"{t0:g}")
                 tick = max(1, N // 200)
             values = algo.values
+            rb = None
+            if self.rollback_levels is not None:
+                rb = Rollback(algo, t0, h, self.rollback_levels, float(self.rollback_tol),
+                              *self._watch(slaves), strict=self.rollback_strict)
             for n in range(N + 1):
                 t = t0 + n * h
-                algo.exchange(n, t, n == N)
+                if rb is None or n == 0:
+                    algo.exchange(n, t, n == N)  # with rollback, each step ends with the exchange
                 if n % every == 0 or n == N:
                     everything = np.concatenate(values)
                     row = everything[sel]
@@ -438,11 +489,16 @@ class Execution:
                         o.observe(t, everything)
                 if n == N:
                     break
-                algo.step(n, N, t0, h)
+                if rb is None:
+                    algo.step(n, N, t0, h)
+                else:
+                    rb.base_step(n)
                 if bar is not None and (n + 1) % tick == 0:
                     bar.update(tick)
                     bar.set_postfix_str(f"{t0 + (n + 1) * h:.4g}")
             stats["calls"] = dict(algo.calls)
+            if rb is not None:
+                stats["rollback"] = rb.stats()
         finally:
             stats["wall_s"] = _time.perf_counter() - t_wall
             if bar is not None:
@@ -488,7 +544,12 @@ def run(system: Optional[System | str | Path] = None, *, out=None, keep: bool = 
         ``start``, ``stop``, ``output_interval``, ``set`` ({"inst.var": value} or
         ["inst.var=value", ...]), ``record`` (column names or patterns), ``build`` (True: build
         the project's FMUs into the default ``build/fmus`` or an empty ``fmu_dir`` when missing;
-        "stale": also when older than the sources in fmus/, as ``hfv-cosim run`` does; False: never).
+        "stale": also when older than the sources in fmus/, as ``hfv-cosim run`` does; False: never),
+        ``rollback_tol`` (step-doubling error estimate with FMU-state rollback, see
+        :class:`cosim.algorithm.Rollback`; uniform steps only), ``min_step`` (step / 2**k, k >= 1;
+        default step / 16), ``rollback_strict`` (an estimate above the tolerance at the minimum step
+        is an error instead of taking minimum steps). ``result.stats["rollback"]`` holds
+        ``rejected``, ``estimates``, ``smallest_step``, ``steps_by_size`` and ``base_estimates``.
     """
     ex = Execution(system, **settings)
     try:
