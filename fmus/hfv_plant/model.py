@@ -257,15 +257,9 @@ def derivatives(state: Sequence[float], delta_e: float, Phi: float,
         ``(Vdot, hdot, alphadot, gammadot, qdot)`` in ft/s^2, ft/s, rad/s, rad/s, rad/s^2.
     """
     V, h, alpha, gamma, q = state
-    (m, Iyy, S, cbar, zT, rho0, h0r, hs, g, CL_0, CL_a, CD_0, CD_a, CD_a2,
-     CM_0, CM_a, CM_a2, CM_de, b1, b2, b3, b4, b5, b6, b7, b8) = _coeffs(p)
-    qS = 0.5 * rho0 * math.exp(-(h - h0r) / hs) * V * V * S
-    a2 = alpha * alpha
-    T = ((b1 * Phi + b2) * a2 * alpha + (b3 * Phi + b4) * a2
-         + (b5 * Phi + b6) * alpha + (b7 * Phi + b8))
-    D = qS * (CD_a2 * a2 + CD_a * alpha + CD_0)
-    L = qS * (CL_0 + CL_a * alpha)
-    Myy = zT * T + qS * cbar * (CM_a2 * a2 + CM_a * alpha + CM_0 + CM_de * delta_e)
+    c = _coeffs(p)
+    m, Iyy, g = c.m, c.Iyy, c.g
+    T, D, L, Myy, _ = forces(V, h, alpha, delta_e, Phi, c)
     sa, ca = math.sin(alpha), math.cos(alpha)
     sg, cg = math.sin(gamma), math.cos(gamma)
     Vdot = (T * ca - D) / m - g * sg
