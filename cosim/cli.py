@@ -182,6 +182,9 @@ def make_parser() -> argparse.ArgumentParser:
 
     from cosim.sensitivity import add_subcommand as _add_sensitivity
     _add_sensitivity(sub)
+
+    from cosim.campaign import add_subcommand as _add_campaign
+    _add_campaign(sub)
     return p
 
 
