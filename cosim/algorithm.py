@@ -128,7 +128,11 @@ class Algorithm:
         self.order = list(order) if order is not None else list(range(m))
         if sorted(self.order) != list(range(m)):
             raise CosimError(f"order {self.order}: expected each of the {m} instances exactly once")
-        self.values = [np.zeros(len(s.output_names)) for s in self.slaves]
+        # one flat array of every output; values[i] is the view of slave i's outputs in it
+        sizes = [len(s.output_names) for s in self.slaves]
+        self._off = [sum(sizes[:i]) for i in range(m)]
+        self._flat = np.zeros(sum(sizes))
+        self.values = [self._flat[o:o + k] for o, k in zip(self._off, sizes)]
         # connected inputs of each slave: input position -> (src slave, src output)
         self.sources: List[Dict[int, Tuple[int, int]]] = [dict() for _ in self.slaves]
         for ln in self.links:
@@ -136,12 +140,18 @@ class Algorithm:
         self._all_in = [tuple(sorted(self.sources[i])) for i in range(m)]
         self._all_out = [tuple(range(len(s.output_names))) for s in self.slaves]
         self._plans: Dict[Tuple[bool, ...], List[Op]] = {}
+        self._compiled: Dict[int, tuple] = {}  # id(plan) -> (plan, callables, n_get, n_set)
+        self._gs_ops: Dict[int, tuple] = {}  # slave -> (set callable or None, get callable or None)
+        self._every = tuple(True for _ in self.slaves)
+        self._uniform = all(d == 1 for d in self.dec)
         self.calls = {"get": 0, "set": 0, "step": 0}
         if self.scheme is Scheme.DEPENDENCY:
             self.plan(tuple(True for _ in self.slaves))  # refuse an algebraic loop before running
 
     # ---- schedule ------------------------------------------------------------------------------
     def active(self, n: int) -> Tuple[bool, ...]:
+        if self._uniform:
+            return self._every
         return tuple(n % d == 0 for d in self.dec)
 
     def step_size(self, i: int, n: int, n_total: int, h: float) -> float:
@@ -219,33 +229,92 @@ class Algorithm:
         return ops
 
     # ---- running -------------------------------------------------------------------------------
-    def _get(self, i: int, idx: Tuple[int, ...], t: float) -> None:
-        vals = self.slaves[i].get(idx)
-        self.calls["get"] += 1
+    def _nonfinite(self, i: int, idx: Tuple[int, ...], t: float) -> None:
+        """Raise for the first non-finite value among outputs ``idx`` of slave ``i`` (if any)."""
         arr = self.values[i]
-        if len(idx) == len(arr):
-            arr[:] = vals
-        else:
-            arr[list(idx)] = vals
-        s = float(np.sum(arr))
-        if s - s != 0.0:
-            bad = [k for k in idx if not math.isfinite(arr[k])]
-            if bad:
-                name = self.slaves[i].output_names[bad[0]]
-                raise CosimError(f"non-finite value {self.slaves[i].name}.{name} = {arr[bad[0]]} at t = {t:.10g} s",
-                                 instance=self.slaves[i].name, time=t, status="non-finite output")
+        bad = [k for k in idx if not math.isfinite(arr[k])]
+        if bad:
+            name = self.slaves[i].output_names[bad[0]]
+            raise CosimError(f"non-finite value {self.slaves[i].name}.{name} = {arr[bad[0]]} at t = {t:.10g} s",
+                             instance=self.slaves[i].name, time=t, status="non-finite output")
 
-    def _set(self, op: Op) -> None:
-        v = self.values
-        self.slaves[op.slave].set(op.idx, [v[s][o] for s, o in op.sources])
-        self.calls["set"] += 1
+    def _compile_get(self, i: int, idx: Tuple[int, ...]):
+        """A callable ``f(t)`` reading outputs ``idx`` of slave ``i`` into ``values[i]`` and checking
+        that they are finite. A slave with ``bind_get`` (an FMU) reads straight into the values
+        array when ``idx`` is a contiguous range, else into its own buffer that is scattered."""
+        arr = self.values[i]
+        slave = self.slaves[i]
+        nonfinite = self._nonfinite
+        lo, n = (idx[0], len(idx)) if idx else (0, 0)
+        contiguous = idx == tuple(range(lo, lo + n))
+        bind = getattr(slave, "bind_get", None)
+        if bind is not None:
+            if contiguous:
+                read = bind(idx, arr[lo:lo + n])
+
+                def get(t):
+                    v = read()
+                    x = v.dot(v)
+                    if x - x != 0.0:
+                        nonfinite(i, idx, t)
+            else:
+                read = bind(idx, None)
+                where = np.array(idx, dtype=np.intp)
+
+                def get(t):
+                    v = read()
+                    arr[where] = v
+                    x = v.dot(v)
+                    if x - x != 0.0:
+                        nonfinite(i, idx, t)
+            return get
+        full = len(idx) == len(arr)
+        where = list(idx)
+
+        def get(t):
+            vals = slave.get(idx)
+            if full:
+                arr[:] = vals
+            else:
+                arr[where] = vals
+            s = float(np.sum(arr))
+            if s - s != 0.0:
+                nonfinite(i, idx, t)
+        return get
+
+    def _compile_set(self, op: Op):
+        """A callable ``f(t)`` setting the inputs of ``op`` from the values read."""
+        slave = self.slaves[op.slave]
+        bind = getattr(slave, "bind_set", None)
+        if bind is not None:
+            write, buf = bind(op.idx)
+            src = np.array([self._off[s] + o for s, o in op.sources], dtype=np.intp)
+            flat = self._flat
+
+            def put(t=None):
+                buf[:] = flat[src]
+                write()
+            return put
+        v, idx, sources = self.values, op.idx, op.sources
+        return lambda t=None: slave.set(idx, [v[s][o] for s, o in sources])
+
+    def _compiled_plan(self, ops: Sequence[Op]) -> tuple:
+        c = self._compiled.get(id(ops))
+        if c is None or c[0] is not ops:
+            fns = []
+            for op in ops:
+                fns.append(self._compile_get(op.slave, op.idx) if op.kind == "get" else self._compile_set(op))
+            c = (ops, tuple(fns), sum(op.kind == "get" for op in ops), sum(op.kind != "get" for op in ops))
+            self._compiled[id(ops)] = c
+        return c
 
     def run_plan(self, ops: Sequence[Op], t: float) -> None:
-        for op in ops:
-            if op.kind == "get":
-                self._get(op.slave, op.idx, t)
-            else:
-                self._set(op)
+        _, fns, n_get, n_set = self._compiled_plan(ops)
+        for f in fns:
+            f(t)
+        calls = self.calls
+        calls["get"] += n_get
+        calls["set"] += n_set
 
     def initialize(self, t: float, tol: float = 1e-12, max_sweeps: int = 100) -> int:
         """Exchange values (in initialization mode) until the connected values are consistent.
@@ -276,37 +345,43 @@ class Algorithm:
         there), so every slave takes part.
         """
         if self.scheme is not Scheme.GAUSS_SEIDEL:
-            act = tuple(True for _ in self.slaves) if final else self.active(n)
+            act = self._every if final else self.active(n)
             self.run_plan(self.plan(act), t)
 
     def step(self, n: int, n_total: int, start: float, h: float) -> None:
         """Step the slaves active at point ``n`` from ``start + n*h``."""
         t = start + n * h
         active = self.active(n)
+        calls = self.calls
         if self.scheme is Scheme.GAUSS_SEIDEL:
             for i in self.order:
                 if not active[i]:
                     continue
-                if self._all_in[i]:
-                    self._set(self._set_op_cached(i))
+                put, get = self._gs(i)
+                if put is not None:
+                    put()
+                    calls["set"] += 1
                 hi = self.step_size(i, n, n_total, h)
                 self.slaves[i].do_step(t, hi)
-                self.calls["step"] += 1
-                if self._all_out[i]:
-                    self._get(i, self._all_out[i], start + (n + min(self.dec[i], n_total - n)) * h)
+                calls["step"] += 1
+                if get is not None:
+                    get(start + (n + min(self.dec[i], n_total - n)) * h)
+                    calls["get"] += 1
             return
+        dec = self.dec
         for i, s in enumerate(self.slaves):
             if active[i]:
-                s.do_step(t, self.step_size(i, n, n_total, h))
-                self.calls["step"] += 1
+                s.do_step(t, min(dec[i], n_total - n) * h)
+                calls["step"] += 1
 
-    def _set_op_cached(self, i: int) -> Op:
-        key = ("gs", i)
-        op = self._plans.get(key)
-        if op is None:
-            op = self._set_op(i, self._all_in[i])
-            self._plans[key] = op
-        return op
+    def _gs(self, i: int) -> tuple:
+        """Gauss-Seidel: the compiled set of all inputs and get of all outputs of slave ``i``."""
+        c = self._gs_ops.get(i)
+        if c is None:
+            c = (self._compile_set(self._set_op(i, self._all_in[i])) if self._all_in[i] else None,
+                 self._compile_get(i, self._all_out[i]) if self._all_out[i] else None)
+            self._gs_ops[i] = c
+        return c
 
 
 # ---- rollback: step-doubling error estimate with FMU-state rollback ----------------------------
@@ -357,6 +432,7 @@ class Rollback:
         self.hmin = h / self.units  # exact: a power-of-two scaling
         self.watch_s = np.array([w[0] for w in watch], dtype=int)
         self.watch_o = np.array([w[1] for w in watch], dtype=int)
+        self._watch_flat = np.array([algo._off[s] + o for s, o in watch], dtype=np.intp)
         self.nominal = np.asarray(nominal, dtype=float)
         self.rejected = 0
         self.estimates = 0
@@ -364,8 +440,7 @@ class Rollback:
         self.base_estimates: List[float] = []
 
     def _outputs(self) -> np.ndarray:
-        v = self.algo.values
-        return np.array([v[s][o] for s, o in zip(self.watch_s, self.watch_o)])
+        return self.algo._flat[self._watch_flat]
 
     def _take(self, m: int, s: int) -> None:
         algo = self.algo

@@ -92,13 +92,18 @@ class FmuSlave:
             self.deps.append(None if d is None else tuple(pos[v.name] for v in d if v.name in pos))
         self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipdir,
                              modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+        # the C functions fmpy wraps, called directly (status checked here: > fmi2Warning fails)
+        fns = self.fmu._functions
+        self._c_get, self._c_set, self._c_step = fns["fmi2GetReal"], fns["fmi2SetReal"], fns["fmi2DoStep"]
         self._get_bufs: Dict[Tuple[int, ...], tuple] = {}
         self._set_bufs: Dict[Tuple[int, ...], tuple] = {}
         self.component = None
         self.time = None
 
-    def _fail(self, what: str, e: Exception, t: Optional[float]) -> CosimError:
-        status = STATUS[e.status] if isinstance(getattr(e, "status", None), int) and 0 <= e.status < 6 else "error"
+    def _fail(self, what: str, e, t: Optional[float]) -> CosimError:
+        """The error of a failed FMI call; ``e`` is fmpy's exception or the returned status."""
+        code = e if isinstance(e, int) else getattr(e, "status", None)
+        status = STATUS[code] if isinstance(code, int) and 0 <= code < 6 else "error"
         msg = self.logger.last(self.name)
         when = f" at t = {t:.10g} s" if t is not None else ""
         return CosimError(f"{self.name} ({self.path.name}): {what}{when} returned {status}"
@@ -126,44 +131,61 @@ class FmuSlave:
               "Boolean": self.fmu.setBoolean, "String": self.fmu.setString}[binding.type]
         self.call(f"setting {binding.variable} = {binding.value!r}", fn, vr, [binding.value])
 
+    def bind_get(self, idx, out: Optional[np.ndarray] = None):
+        """A callable reading outputs ``idx`` (one fmi2GetReal) and returning them as a numpy array.
+
+        ``out`` (a contiguous float64 array of ``len(idx)``): read straight into its memory (the
+        caller keeps it alive); else into a buffer of this binding. Call after instantiation.
+        """
+        n = len(idx)
+        vr = (ctypes.c_uint * n)(*[self._out_vr[k] for k in idx])
+        if out is None:
+            buf = (ctypes.c_double * n)()
+            view = np.frombuffer(buf, dtype=np.float64)
+        else:
+            assert out.dtype == np.float64 and out.flags.c_contiguous and len(out) == n
+            buf = (ctypes.c_double * n).from_address(out.ctypes.data)
+            view = out
+        c_get, comp, fail = self._c_get, self.component, self._fail
+
+        def read():
+            st = c_get(comp, vr, n, buf)
+            if st > 1:
+                raise fail("fmi2GetReal", st, self.time) from None
+            return view
+        return read
+
+    def bind_set(self, idx):
+        """(write, values): ``write()`` sets inputs ``idx`` (one fmi2SetReal) from the float64
+        array ``values`` the caller fills first. Call after instantiation."""
+        n = len(idx)
+        vr = (ctypes.c_uint * n)(*[self._in_vr[k] for k in idx])
+        buf = (ctypes.c_double * n)()
+        c_set, comp, fail = self._c_set, self.component, self._fail
+
+        def write():
+            st = c_set(comp, vr, n, buf)
+            if st > 1:
+                raise fail("fmi2SetReal", st, self.time) from None
+        return write, np.frombuffer(buf, dtype=np.float64)
+
     def get(self, idx):
         b = self._get_bufs.get(idx)
         if b is None:
-            n = len(idx)
-            vr = (ctypes.c_uint * n)(*[self._out_vr[k] for k in idx])
-            buf = (ctypes.c_double * n)()
-            b = (vr, n, buf, np.frombuffer(buf, dtype=np.float64))
-            self._get_bufs[idx] = b
-        vr, n, buf, view = b
-        from fmpy.fmi1 import FMICallException
-        try:
-            self.fmu.fmi2GetReal(self.component, vr, n, buf)
-        except FMICallException as e:
-            raise self._fail("fmi2GetReal", e, self.time) from None
-        return view
+            b = self._get_bufs[idx] = self.bind_get(idx)
+        return b()
 
     def set(self, idx, values):
         b = self._set_bufs.get(idx)
         if b is None:
-            n = len(idx)
-            vr = (ctypes.c_uint * n)(*[self._in_vr[k] for k in idx])
-            buf = (ctypes.c_double * n)()
-            b = (vr, n, buf)
-            self._set_bufs[idx] = b
-        vr, n, buf = b
-        buf[:] = values
-        from fmpy.fmi1 import FMICallException
-        try:
-            self.fmu.fmi2SetReal(self.component, vr, n, buf)
-        except FMICallException as e:
-            raise self._fail("fmi2SetReal", e, self.time) from None
+            b = self._set_bufs[idx] = self.bind_set(idx)
+        b[1][:] = values
+        b[0]()
 
     def do_step(self, t, h):
-        from fmpy.fmi1 import FMICallException
-        try:
-            self.fmu.fmi2DoStep(self.component, t, h, 1)
-        except FMICallException as e:
-            raise self._fail(f"fmi2DoStep (h = {h:.10g} s)", e, t) from None
+        st = self._c_step(self.component, t, h, 1)
+        if st > 1:
+            raise self._fail(f"fmi2DoStep (h = {h:.10g} s)", st, t) from None
         self.time = t + h
 
     # ---- FMU state (rollback) --------------------------------------------------------------------
@@ -464,6 +486,7 @@ class Execution:
             for o in full:
                 o.start(self.all_columns)
             sel = np.array([self._slot[c] for c in self.columns], dtype=int)
+            identity = len(sel) == len(self.all_columns) and bool(np.all(sel == np.arange(len(sel))))
             N, h, t0, every = self.n_steps, self.h, self.start, self.rec_every
             if progress:
                 from tqdm import tqdm
@@ -471,26 +494,30 @@ class Execution:
                            bar_format="{l_bar}{bar}| t = {postfix} s [{elapsed}<{remaining}]")
                 bar.set_postfix_str(f"{t0:g}")
                 tick = max(1, N // 200)
-            values = algo.values
+            flat = algo._flat  # every output, in all_columns order (algo.values are views of it)
             rb = None
             if self.rollback_levels is not None:
                 rb = Rollback(algo, t0, h, self.rollback_levels, float(self.rollback_tol),
                               *self._watch(slaves), strict=self.rollback_strict)
+            exchange, step = algo.exchange, algo.step
             for n in range(N + 1):
                 t = t0 + n * h
                 if rb is None or n == 0:
-                    algo.exchange(n, t, n == N)  # with rollback, each step ends with the exchange
+                    exchange(n, t, n == N)  # with rollback, each step ends with the exchange
                 if n % every == 0 or n == N:
-                    everything = np.concatenate(values)
-                    row = everything[sel]
-                    for o in part:
-                        o.observe(t, row)
-                    for o in full:
-                        o.observe(t, everything)
+                    # fresh arrays each point: an observer may keep the row it was handed
+                    if part:
+                        row = flat.copy() if identity else flat[sel]
+                        for o in part:
+                            o.observe(t, row)
+                    if full:
+                        everything = flat.copy()
+                        for o in full:
+                            o.observe(t, everything)
                 if n == N:
                     break
                 if rb is None:
-                    algo.step(n, N, t0, h)
+                    step(n, N, t0, h)
                 else:
                     rb.base_step(n)
                 if bar is not None and (n + 1) % tick == 0:
