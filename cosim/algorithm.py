@@ -368,6 +368,11 @@ class Algorithm:
                     get(start + (n + min(self.dec[i], n_total - n)) * h)
                     calls["get"] += 1
             return
+        if self._uniform and n < n_total:  # every slave steps by h (min(1, n_total - n) == 1)
+            for s in self.slaves:
+                s.do_step(t, h)
+            calls["step"] += len(self.slaves)
+            return
         dec = self.dec
         for i, s in enumerate(self.slaves):
             if active[i]:
