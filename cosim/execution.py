@@ -491,8 +491,8 @@ class Execution:
             if progress:
                 from tqdm import tqdm
                 bar = tqdm(total=N, unit="step", file=sys.stderr, leave=False,
-                           bar_format="{l_bar}{bar}| t = {postfix} s [{elapsed}<{remaining}]")
-                bar.set_postfix_str(f"{t0:g}")
+                           bar_format="{percentage:3.0f}%|{bar}| {desc} [{elapsed}<{remaining}]")
+                bar.set_description_str(f"t = {t0:g} s")
                 tick = max(1, N // 200)
             flat = algo._flat  # every output, in all_columns order (algo.values are views of it)
             rb = None
@@ -522,7 +522,7 @@ class Execution:
                     rb.base_step(n)
                 if bar is not None and (n + 1) % tick == 0:
                     bar.update(tick)
-                    bar.set_postfix_str(f"{t0 + (n + 1) * h:.4g}")
+                    bar.set_description_str(f"t = {t0 + (n + 1) * h:.4g} s", refresh=False)
             stats["calls"] = dict(algo.calls)
             if rb is not None:
                 stats["rollback"] = rb.stats()

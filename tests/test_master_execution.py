@@ -159,7 +159,9 @@ def test_integer_outputs_are_not_recorded_but_reals_are(mocks, tmp_path):
 
 def test_progress_bar(loop_ssd, capsys):
     cosim.run(loop_ssd, progress=True)
-    assert "t = " in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "t = 0 s" in err
+    assert "t = ," not in err  # tqdm's postfix would put ", " before the time
 
 
 def test_input_driven_twice(mocks, tmp_path):
