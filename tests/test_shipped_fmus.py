@@ -1,0 +1,195 @@
+"""The shipped FMUs run their own bundled code, and that code equals the source maths.
+
+The test process has imported the source package ``fmus`` (conftest builds the FMUs with it), so an
+in-process fmpy run may execute the source instead of the FMU's ``resources/``. Two ways are used here
+to be sure of what runs:
+
+* a fresh interpreter with only fmpy and no path to the repository (``_fresh``): the FMU can only run
+  what it ships;
+* a tampered copy of ``HfvPlant.fmu`` (g doubled in the bundled ``model.py``): whatever process runs
+  it must show the tampered numbers. In the test process this needs per-build FMU isolation (each FMU
+  importing only its own bundle), hence the strict xfail until that lands.
+
+The comparisons are against the source maths (``fmus.hfv_plant.model``, ``cosim.inprocess``), so they
+compare the shipped FMU with the source, not the source with itself.
+"""
+import json
+import math
+import os
+import re
+import shutil
+import subprocess
+import sys
+import textwrap
+import zipfile
+
+import numpy as np
+import pytest
+
+from cosim.inprocess import simulate, with_params
+from fmus.hfv_plant.model import PlantParams, integrate
+
+G_TAMPERED = 2 * 32.174
+H, N_OPEN = 0.01, 100
+
+# a plain fmpy loop over one FMU (open loop, start-value inputs) or the three (closed loop, dependency
+# order: plant outputs -> controllers -> delta_e, Phi -> plant -> all step), printing JSON
+_SCRIPT = textwrap.dedent('''
+    import json, shutil, sys
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    def open_(path, name):
+        md = read_model_description(path)
+        d = extract(path)
+        f = FMU2Slave(guid=md.guid, unzipDirectory=d, modelIdentifier=md.coSimulation.modelIdentifier,
+                      instanceName=name)
+        f.instantiate()
+        f.setupExperiment(startTime=0.0)
+        f.enterInitializationMode()
+        return f, {v.name: v.valueReference for v in md.modelVariables}, d
+
+    mode, H, n = sys.argv[1], float(sys.argv[2]), int(sys.argv[3])
+    mods = [m for m in sys.modules if m == "fmus" or m.startswith("fmus.")]
+    if mode == "open":
+        plant, pv, d = open_(sys.argv[4], "plant")
+        plant.exitInitializationMode()
+        out = []
+        vr = [pv[k] for k in ("V", "h", "alpha", "gamma", "q")]
+        for k in range(n + 1):
+            out.append(plant.getReal(vr))
+            if k < n:
+                plant.doStep(k * H, H)
+        dirs = [d]
+    else:
+        design = int(sys.argv[5])
+        plant, pv, d1 = open_(sys.argv[4] + "/HfvPlant.fmu", "plant")
+        ctrl, cv, d2 = open_(sys.argv[4] + "/GndscController.fmu", "gndsc")
+        pid, iv, d3 = open_(sys.argv[4] + "/VelocityPid.fmu", "pid")
+        ctrl.setInteger([cv["design"]], [design])
+        for f in (plant, ctrl, pid):
+            f.exitInitializationMode()
+        p_out = [pv[k] for k in ("V", "h", "alpha", "gamma", "q")]
+        c_in = [cv[k] for k in ("V", "h", "gamma", "theta", "q")]
+        c_out = [cv[k] for k in ("delta_e", "h_r", "m1", "m3", "norm_w1", "norm_w3")]
+        out = []
+        for k in range(n + 1):
+            V, h, alpha, gamma, q = plant.getReal(p_out)
+            ctrl.setReal(c_in, [V, h, gamma, alpha + gamma, q])
+            pid.setReal([iv["V"]], [V])
+            c = ctrl.getReal(c_out)
+            Phi = pid.getReal([iv["Phi"]])[0]
+            out.append([V, h, alpha, gamma, q] + list(c) + [Phi])
+            if k == n:
+                break
+            plant.setReal([pv["delta_e"], pv["Phi"]], [c[0], Phi])
+            for f in (plant, ctrl, pid):
+                f.doStep(k * H, H)
+        dirs = [d1, d2, d3]
+    mods += [m for m in sys.modules if (m == "fmus" or m.startswith("fmus.")) and m not in mods]
+    print(json.dumps({"rows": out, "fmus_modules": [getattr(sys.modules[m], "__file__", None) or ""
+                                                    for m in mods]}))
+    sys.stdout.flush()
+    import os
+    os._exit(0)  # skip interpreter teardown (pythonfmu exit-time crash, NTNU-IHB/PythonFMU#228)
+''')
+
+
+def _fresh(tmp_path, *args):
+    """Run _SCRIPT in a fresh interpreter that cannot import the repository's sources."""
+    script = tmp_path / "loop.py"
+    script.write_text(_SCRIPT)
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    p = subprocess.run([sys.executable, str(script), *map(str, args)], cwd=tmp_path, env=env,
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-2000:]
+    data = json.loads(p.stdout.strip().splitlines()[-1])
+    return np.array(data["rows"]), data["fmus_modules"]
+
+
+def _tampered_copy(fmu_dir, tmp_path):
+    """A copy of HfvPlant.fmu whose bundled model.py has g = 2 * 32.174."""
+    src = fmu_dir / "HfvPlant.fmu"
+    dst = tmp_path / "HfvPlant.fmu"
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w", zipfile.ZIP_DEFLATED) as zout:
+        hits = 0
+        for item in zin.infolist():
+            data = zin.read(item.filename)
+            if item.filename.endswith("fmus/hfv_plant/model.py"):
+                text, k = re.subn(r"g: float = 32\.174", f"g: float = {G_TAMPERED!r}", data.decode())
+                hits += k
+                data = text.encode()
+            zout.writestr(item, data)
+    assert hits == 1, "the bundled model.py no longer sets g: float = 32.174"
+    return dst
+
+
+def _open_loop_maths(g=32.174):
+    """The source maths of the plant over N_OPEN steps of H with the FMU's start values."""
+    from fmus.hfv_plant.model import trim
+    p = PlantParams(g=g).coefficients()
+    alpha0 = math.radians(3.5)
+    de, Phi = trim(7850.0, 86000.0, p)[1:]  # the FMU's input start values (its own model's trim)
+    x = (7850.0, 86000.0, alpha0, 0.0, 0.0)
+    rows = [x]
+    for _ in range(N_OPEN):
+        x = integrate(x, de, Phi, H, 0.005, p)
+        rows.append(x)
+    return np.array(rows)
+
+
+def test_bundled_model_py_is_what_a_fresh_process_runs(fmu_dir, tmp_path):
+    """Fresh interpreter, no repository on the path: the shipped plant equals the source maths bit
+    for bit (same operations in the same order, same platform), and the tampered copy gives the
+    tampered maths, so the FMU runs its own resources/ and the comparison can fail."""
+    shipped, mods = _fresh(tmp_path, "open", H, N_OPEN, fmu_dir / "HfvPlant.fmu")
+    assert all("resources" in m for m in mods), mods  # fmus came from the FMU's bundle only
+    np.testing.assert_array_equal(shipped, _open_loop_maths())
+    tampered, _ = _fresh(tmp_path, "open", H, N_OPEN, _tampered_copy(fmu_dir, tmp_path))
+    np.testing.assert_array_equal(tampered, _open_loop_maths(G_TAMPERED))
+    # doubling g is visible: after 1 s the flight-path angle differs by ~g/V * 1 s ~ 4e-3 rad
+    assert abs(tampered[-1, 3] - shipped[-1, 3]) > 1e-3
+
+
+@pytest.mark.xfail(strict=True, reason="needs per-build FMU isolation: in the test process the FMU's "
+                   "'import fmus' resolves to the already imported source package")
+def test_tampered_fmu_in_the_test_process(fmu_dir, tmp_path):
+    """The tampered copy run by fmpy in this process (where ``fmus`` is imported) must give the
+    tampered numbers; today it gives the source's."""
+    import fmus  # noqa: F401  (the situation of every test: the source package is imported)
+    from fmpy import simulate_fmu
+    path = _tampered_copy(fmu_dir, tmp_path)
+    r = simulate_fmu(str(path), stop_time=N_OPEN * H, step_size=H, output_interval=H,
+                     output=["gamma"])
+    expected = _open_loop_maths(G_TAMPERED)[:, 3]
+    np.testing.assert_allclose(r["gamma"], expected, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("design", [1, 2], ids=["indirect", "direct"])
+def test_shipped_closed_loop_equals_inprocess_maths(fmu_dir, tmp_path, design):
+    """The three shipped FMUs in a fresh process (plain fmpy loop, 20 s, H = 10 ms) against
+    ``cosim.inprocess.simulate`` on the source maths: identical bit for bit (README: "(a) and (b)
+    trajectories are identical bit for bit"; same operations, same order, same platform).
+    20 s covers the switching transient (m1, m3 < 1) and the adaptation."""
+    n = 2000
+    rows, mods = _fresh(tmp_path, "closed", H, n, fmu_dir, design)
+    assert all("resources" in m for m in mods), mods
+    ref = simulate(H=H, stop=n * H, gndsc=with_params(design=design))
+    cols = ["V", "h", "alpha", "gamma", "q", "delta_e", "h_r", "m1", "m3", "norm_w1", "norm_w3", "Phi"]
+    for j, c in enumerate(cols):
+        np.testing.assert_array_equal(rows[:, j], ref[c], err_msg=c)
+    assert np.min(ref["m1"]) < 0.5 and np.max(ref["norm_w3"]) > 0  # the comparison covers both
+
+
+@pytest.mark.parametrize("design", [1, 2], ids=["indirect", "direct"])
+def test_master_equals_inprocess_bit_for_bit(fmu_dir, design):
+    """README, Performance: "(a) and (b) trajectories are identical bit for bit": ``cosim.run`` (the
+    fmpy master on the built FMUs) against ``cosim.inprocess.simulate``, 20 s at H = 10 ms.
+    Exact equality: any change of operation order in either shows here."""
+    import cosim
+    T = 20.0
+    r = cosim.run(step=H, stop=T, set={"gndsc.design": design}, fmu_dir=str(fmu_dir))
+    ref = simulate(H=H, stop=T, gndsc=with_params(design=design))
+    for col, name in (("plant.h", "h"), ("plant.V", "V"), ("plant.gamma", "gamma"), ("plant.q", "q"),
+                      ("gndsc.delta_e", "delta_e"), ("pid.Phi", "Phi"), ("gndsc.m1", "m1")):
+        np.testing.assert_array_equal(r[col], ref[name], err_msg=col)
