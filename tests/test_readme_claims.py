@@ -1,0 +1,215 @@
+"""README claims that had no test, each tested as stated (or the README text corrected).
+
+Maths claims use the in-process loop ``cosim.inprocess.simulate`` (the source maths, bit-identical to
+the FMU run: test_shipped_fmus.py); FMU behaviour claims use the built FMUs; CLI claims invoke the CLI.
+Numbers quoted in the README are rounded to 3 figures; where the quantity is a peak of the indirect
+design's chatter (a sign-like robust term driving two differentiating filters, so rounding-level
+differences move it), the tolerance is 1 % rather than the last digit.
+"""
+import math
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fmpy import extract, read_model_description
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import FMU2Slave
+
+from cosim.inprocess import simulate, with_params
+from fmus.hfv_plant.model import trim
+
+ROOT = Path(__file__).resolve().parents[1]
+DEG = 180.0 / math.pi
+FMI2_DISCARD = 2
+
+
+def _slave(path, name="x"):
+    md = read_model_description(str(path))
+    d = extract(str(path))
+    f = FMU2Slave(guid=md.guid, unzipDirectory=d, modelIdentifier=md.coSimulation.modelIdentifier,
+                  instanceName=name)
+    f.instantiate()
+    f.setupExperiment(startTime=0.0)
+    f.enterInitializationMode()
+    return f, {v.name: v.valueReference for v in md.modelVariables}, d
+
+
+# ---- "What follows from the laws as printed" -------------------------------------------------
+
+def test_first_pitch_command_is_zero_and_elevator_23_7_deg(fmu_dir):
+    """README: x2c(0) = (-k1 x1~ + gammadot_d)/g1_hat = 0 (weights 0, x1~ = 0, gammadot_d = 0 at the
+    start, m1 = 1: exactly 0), not the trim pitch 0.065 rad; initial elevator command 23.7 deg (trim
+    16.4 deg). Read from the controller FMU in initialization mode with its start-value inputs (the
+    paper's initial state); 0.05 deg is the rounding of the quoted figure."""
+    f, vr, d = _slave(fmu_dir / "GndscController.fmu", "gndsc")
+    try:
+        x2c, de, m1 = f.getReal([vr["x2c"], vr["delta_e"], vr["m1"]])
+        f.exitInitializationMode()
+        assert f.getReal([vr["x2c"]])[0] == x2c
+    finally:
+        f.terminate()
+        f.freeInstance()
+        shutil.rmtree(d, ignore_errors=True)
+    assert x2c == 0.0 and m1 == 1.0
+    assert abs(de * DEG - 23.7) < 0.05, de * DEG
+    alpha_t, de_t, _ = trim(7850.0, 86000.0)
+    assert abs(alpha_t - 0.065) < 5e-4 and abs(de_t * DEG - 16.4) < 0.05
+
+
+@pytest.fixture(scope="module")
+def indirect_10ms():
+    return simulate(H=0.01, stop=100.0, gndsc=with_params(design=1))
+
+
+def test_indirect_peak_elevator_10ms_and_tracking(indirect_10ms):
+    """README: "measured peak 529 deg at H = 10 ms ... although tracking holds (final altitude error
+    below 0.01 ft)"; the peak falls while m1 < 1 (m1 back at 1 at ~20 s). Measured 529.16 deg at
+    3.51 s, final e_h -2.9e-5 ft, peak after 30 s 16.2 deg (the trim region)."""
+    r = indirect_10ms
+    t, de = r["time"], np.abs(r["delta_e"]) * DEG
+    assert abs(de.max() - 529.0) < 0.01 * 529.0
+    t_last_off = t[np.nonzero(r["m1"] < 0.999)[0][-1]]
+    assert t[np.argmax(de)] < t_last_off
+    assert de[t >= 30.0].max() < 20.0
+    assert abs(r["h"][-1] - r["h_r"][-1]) < 0.01
+
+
+def test_indirect_peak_elevator_2ms():
+    """README: peak 264 deg at H = 2 ms (measured 264.50 deg at 3.52 s; 25 s cover it and the
+    chatter window, m1 < 1 until ~20 s)."""
+    r = simulate(H=0.002, stop=25.0, gndsc=with_params(design=1))
+    assert abs(np.max(np.abs(r["delta_e"])) * DEG - 264.0) < 0.01 * 264.0
+
+
+def test_direct_peak_elevator_27_deg():
+    """README: "its peak elevator is 27 deg"; docs/results.md: 12.4 .. 26.8 deg (measured 12.41 ..
+    26.77 deg over 100 s; no chatter, so 0.05 deg is the rounding of the quoted figures)."""
+    r = simulate(H=0.01, stop=100.0, gndsc=with_params(design=2))
+    de = r["delta_e"] * DEG
+    assert abs(de.max() - 26.8) < 0.05 and abs(de.min() - 12.4) < 0.05
+
+
+@pytest.mark.parametrize("prefactor, peak", [(True, 783.0), (False, 33.0)])
+def test_rbf_prefactor_burst(prefactor, peak):
+    """README, interpretation 3: without switching at H = 2 ms, peak elevator 783 deg with the (13)
+    prefactor against 33 deg without. Measured over 100 s: 782.66 deg at 13.7 s / 33.16 deg at 15.0 s,
+    so 20 s cover both; tolerance 1 % (chatter peak, see module docstring)."""
+    r = simulate(H=0.002, stop=20.0, gndsc=with_params(design=1, switching=False, rbf_prefactor=prefactor))
+    assert len(r["time"]) == 10001
+    assert abs(np.max(np.abs(r["delta_e"])) * DEG - peak) < 0.01 * peak
+
+
+# ---- FMU behaviour ----------------------------------------------------------------------------
+
+def test_controller_refuses_a_step_whose_result_would_be_non_finite(fmu_dir):
+    """README: "A step whose result would be non-finite is refused the same way and leaves the FMU as
+    it was." Finite inputs (h 500 ft above the reference) and a finite but enormous step (1e306 s):
+    the integral of the altitude error overflows. The step returns fmi2Discard, the outputs are
+    unchanged, and the next normal step gives exactly what an instance that never saw the bad step
+    gives."""
+    def fresh(name):
+        f, vr, d = _slave(fmu_dir / "GndscController.fmu", name)
+        f.exitInitializationMode()
+        f.setReal([vr["h"]], [86500.0])
+        return f, vr, d
+
+    a, vr, da = fresh("a")
+    b, _, db = fresh("b")
+    outs = [v for k, v in vr.items() if k in ("delta_e", "h_r", "e_h", "x2c", "x2d", "x3d", "norm_w1", "norm_w3")]
+    try:
+        before = a.getReal(outs)
+        with pytest.raises(FMICallException) as err:
+            a.doStep(0.0, 1e306)
+        assert err.value.status == FMI2_DISCARD
+        assert a.getReal(outs) == before
+        for f in (a, b):
+            f.doStep(0.0, 0.01)
+        assert a.getReal(outs) == b.getReal(outs)
+        assert a.getReal(outs) != before
+    finally:
+        for f in (a, b):
+            f.terminate()
+            f.freeInstance()
+        shutil.rmtree(da, ignore_errors=True)
+        shutil.rmtree(db, ignore_errors=True)
+
+
+def test_run_rebuilds_an_fmu_older_than_the_sources(fmu_dir, tmp_path):
+    """README: `run` builds the FMUs first "when the FMUs are missing or older than fmus/ (it says
+    so on stderr)". Only the FMU made older than the sources is rebuilt; a fresh one is left alone."""
+    from cosim.execution import ensure_fmus
+    from cosim.structure import read_ssd
+
+    d = tmp_path / "fmus"
+    shutil.copytree(fmu_dir, d)
+    os.utime(d / "VelocityPid.fmu", (1.0, 1.0))  # 1970: older than every source file
+    fresh = {n: (d / n).stat().st_mtime_ns for n in ("HfvPlant.fmu", "GndscController.fmu")}
+    msgs = []
+    system = read_ssd(ROOT / "cosim" / "data" / "SystemStructure.ssd")
+    ensure_fmus(system, d, check_stale=True, log=msgs.append)
+    assert len(msgs) == 1 and "VelocityPid" in msgs[0] and "older than fmus/" in msgs[0], msgs
+    assert "HfvPlant" not in msgs[0] and "GndscController" not in msgs[0]
+    assert (d / "VelocityPid.fmu").stat().st_mtime > 1e9
+    assert {n: (d / n).stat().st_mtime_ns for n in fresh} == fresh
+    msgs.clear()
+    ensure_fmus(system, d, check_stale=True, log=msgs.append)  # now up to date: nothing to do
+    assert msgs == []
+
+
+# ---- the CLI commands -------------------------------------------------------------------------
+
+def _cli(tmp_path, *argv, timeout=300):
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    return subprocess.run([sys.executable, "-m", "cosim.cli", *map(str, argv)], cwd=tmp_path, env=env,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def test_hfv_cosim_build(tmp_path):
+    """`hfv-cosim build --out DIR` writes the three FMUs, each a valid FMI 2.0 co-simulation FMU
+    (fmpy.validation) with its model identifier."""
+    from fmpy.validation import validate_fmu
+    p = _cli(tmp_path, "build", "--out", tmp_path / "out")
+    assert p.returncode == 0, p.stderr
+    for name in ("HfvPlant", "GndscController", "VelocityPid"):
+        path = tmp_path / "out" / f"{name}.fmu"
+        assert path.is_file() and name in p.stdout + p.stderr
+        assert validate_fmu(str(path)) == []
+        assert read_model_description(str(path)).coSimulation.modelIdentifier == name
+
+
+def test_hfv_cosim_sensitivity_short(fmu_dir, tmp_path):
+    """`hfv-cosim sensitivity` on a short ladder (direct design, communication steps 5/10/20 ms, 2 s):
+    exit 0, the CSV and the plot written, the finest run its own reference (error 0) and the
+    coarser runs' h errors growing with the step (first order: the README's p = 0.9-1.1)."""
+    import csv
+    out = tmp_path / "sens"
+    p = _cli(tmp_path, "sensitivity", "--design", "direct", "--only", "communication", "--steps",
+             "0.005,0.01,0.02", "--stop", "2", "--jobs", "1", "--fmus", fmu_dir, "--out", out, "--quiet")
+    assert p.returncode == 0, p.stderr[-2000:]
+    files = sorted(x.name for x in out.iterdir())
+    assert any(f.endswith(".csv") for f in files) and any(f.endswith(".png") for f in files), files
+    rows = list(csv.DictReader(open(next(out.glob("*.csv")))))
+    assert len(rows) >= 3, rows
+    hkey = next(k for k in rows[0] if k.startswith("h") and "max" in k)
+    errs = [float(r[hkey]) for r in rows[:3]]
+    assert errs[0] == 0.0 and 0.0 < errs[1] < errs[2], (hkey, errs)
+
+
+# ---- the global claim with switching off ----------------------------------------------------------
+
+@pytest.mark.parametrize("design", ["indirect", "direct"])
+@pytest.mark.parametrize("name", ["gamma +3", "theta -3", "q +5"])
+def test_conventional_design_holds_on_the_same_set(fmu_dir, name, design):
+    """docs/results.md: "The conventional design (switching off) holds on the same set". 25 s through
+    the FMUs: bounded, windows re-entered (measured t_re 12.1-23.0 s over 60 s; here the re-entry must
+    happen before 24 s, the end of the run less one second of margin) and the altitude error at 25 s
+    below 20 ft (2 % of the step, the same bound as the switching-on test)."""
+    from cosim.global_claim import case, run_case
+    r = run_case(case(name), design, "no switching", stop=25.0, fmu_dir=fmu_dir)["row"]
+    assert r["bounded"], r["failure"]
+    assert r["t_re"] < 24.0
+    assert abs(r["e_h"]) < 20.0
