@@ -213,3 +213,30 @@ def test_conventional_design_holds_on_the_same_set(fmu_dir, name, design):
     assert r["bounded"], r["failure"]
     assert r["t_re"] < 24.0
     assert abs(r["e_h"]) < 20.0
+
+
+# ---- the scheme-study table ---------------------------------------------------------------------
+
+# README, "Schemes, and why the default is dependency order" (40 s, python -m cosim.scheme_study):
+# (design, H, metric) -> {scheme: value}
+SCHEME_TABLE = {
+    (2, 0.01, "tv_last_10s"): {"dependency": 0.0024, "gauss-seidel": 0.14, "jacobi": 0.14},
+    (2, 0.01, "eh_end"): {"dependency": -0.24, "gauss-seidel": -1.02, "jacobi": -1.01},
+    (1, 0.01, "de_peak_after_10s"): {"dependency": 0.96, "gauss-seidel": 4.0, "jacobi": 27.0},
+    (1, 0.02, "eh_peak_after_20s"): {"dependency": 1.4, "gauss-seidel": 14.0, "jacobi": 13.0},
+}
+
+
+@pytest.mark.slow
+def test_scheme_study_table(fmu_dir):
+    """Every cell of the README's scheme table from ``cosim.scheme_study.study`` (40 s, H = 10 and
+    20 ms, both designs, the three schemes; ~20 s). The README gives 2 figures, so 5 % (rounding of
+    "0.14" is up to 4 %); measured e.g. 0.00235 / 0.139 / 0.142, -0.238 / -1.020 / -1.009 ft,
+    0.962 / 4.04 / 27.1 rad, 1.36 / 14.1 / 13.0 ft."""
+    from cosim.scheme_study import study
+    got = {(r["design"], r["h"], r["scheme"]): r for r in study(40.0, str(fmu_dir), steps=(0.01, 0.02))}
+    assert all(r["ok"] for r in got.values())
+    for (design, h, metric), cells in SCHEME_TABLE.items():
+        for scheme, quoted in cells.items():
+            value = got[(design, h, scheme)][metric]
+            assert abs(value - quoted) <= 0.05 * abs(quoted), (design, h, metric, scheme, value, quoted)
