@@ -192,7 +192,9 @@ def test_nominal_scenario_100s_with_figures(capsys, fmu_dir, tmp_path):
     cols, data = read_csv(out)
     assert data.shape[0] == 10001 and data[-1, 0] == 100.0
     final = dict(zip(cols, data[-1]))
-    assert abs(final["gndsc.e_h"]) < 10.0 and abs(final["pid.e_V"]) < 5.0
+    # measured e_h(100 s) = -2.9e-5 ft, e_V(100 s) = 0.214 ft/s (the same bits as the in-process
+    # maths); bounds 1e-3 ft (30x: a frozen NN leaves -2.4e-3 ft) and 0.3 ft/s (1.4x)
+    assert abs(final["gndsc.e_h"]) < 1e-3 and abs(final["pid.e_V"]) < 0.3
     assert len(list((tmp_path / "figs").glob("*.png"))) == 7
 
 

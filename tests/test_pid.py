@@ -85,9 +85,15 @@ def test_velocity_pid_reference_settles_at_command(fmu_dir):
     assert res["V_r"][0] == 7850.0  # starts at the measured velocity
     assert res["e_V"][0] == 0.0
     assert res["V_r"][-1] == pytest.approx(8250.0, abs=1e-3)
-    # third-order prefilter with real pole 0.3 and damping 0.7: monotone-ish, overshoot small
-    assert np.max(res["V_r"]) < 8250.0 + 0.05 * 400.0
-    # halfway (50 %) reached after the filter's delay, not at once
+    # the whole response against the analytic step response of the third-order prefilter
+    # 0.3 * 0.2^2 / ((s + 0.3)(s^2 + 0.28 s + 0.04)) (scipy.signal): the FMU's exact zero-order-hold
+    # discretization of a held command equals it to rounding (1e-6 ft/s on 400 ft/s)
+    from scipy import signal
+    from scipy.optimize import brentq
     t = res["time"]
-    t50 = t[np.argmax(res["V_r"] >= 8050.0)]
-    assert 5.0 < t50 < 30.0
+    sys_ = signal.lti([0.3 * 0.2 ** 2], np.polymul([1.0, 0.3], [1.0, 2 * 0.7 * 0.2, 0.2 ** 2]))
+    np.testing.assert_allclose(res["V_r"], 7850.0 + 400.0 * signal.step(sys_, T=t)[1], rtol=0, atol=1e-6)
+    # halfway (50 %) at the analytic t50 = 10.33 s: the first 0.1 s sample at or above it is 10.4 s
+    t50 = brentq(lambda x: signal.step(sys_, T=[0.0, x])[1][-1] - 0.5, 1.0, 30.0)
+    assert abs(t50 - 10.33) < 0.005
+    assert t[np.argmax(res["V_r"] >= 8050.0)] == pytest.approx(math.ceil(t50 * 10) / 10, abs=1e-9)
