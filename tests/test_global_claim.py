@@ -46,20 +46,26 @@ def test_reentry_time_definition():
 @pytest.mark.parametrize("design", ["indirect", "direct"])
 @pytest.mark.parametrize("name", ["gamma +3", "theta -3", "q +5"])
 def test_global_design_pulls_back(fmu_dir, name, design):
+    """Measured (25 s, switching on): t_re 12.1-12.5 s (indirect), 12.1-12.9 s (direct) (docs: 11.6-15.6
+    s over all holding cases), bound 14 s; |e_h(25 s)| 0.59-2.18 / 5.39-6.12 ft, bound 10 ft (1.6x);
+    peak ||W1||, ||W3|| 0.0075, 0.148 (indirect) / 9.0e-5, 0.0055 (direct), bounds 2x."""
     r = run_case(case(name), design, "switching", stop=STOP, fmu_dir=fmu_dir)["row"]
     assert r["bounded"], r["failure"]
-    assert r["t_re"] < 20.0                       # back inside every window, and staying there
-    assert abs(r["e_h"]) < 20.0                   # 2% of the 1000 ft step at 25 s
-    assert r["peak_w1"] < 10.0 and r["peak_w3"] < 10.0
+    assert r["t_re"] < 14.0                       # back inside every window, and staying there
+    assert abs(r["e_h"]) < 10.0
+    w1, w3 = (0.015, 0.3) if design == "indirect" else (1.8e-4, 0.011)
+    assert r["peak_w1"] < w1 and r["peak_w3"] < w3
 
 
 @pytest.mark.parametrize("design", ["indirect", "direct"])
 @pytest.mark.parametrize("config", ["switching", "no switching"])
 def test_negative_fpa_case_diverges_in_both_schemes(fmu_dir, design, config):
+    """Measured: the plant refuses a step at 0.39 / 0.46 s (indirect, switching on / off), 0.95 / 1.04 s
+    (direct), bound 1.5 s (docs: "within about 1 s"); peak alpha 43.5-55.1 deg, bound 35 deg."""
     r = run_case(case("gamma -3"), design, config, stop=5.0, fmu_dir=fmu_dir)["row"]
     assert not r["bounded"]
-    assert r["t_fail"] < 2.0
-    assert r["peak_alpha_deg"] > 20.0             # alpha has left the curve fit's range
+    assert r["t_fail"] < 1.5
+    assert r["peak_alpha_deg"] > 35.0             # alpha has left the curve fit's range
 
 
 def test_first_pitch_command_is_dominated_by_k1_not_f1U():
@@ -76,6 +82,8 @@ def test_first_pitch_command_is_dominated_by_k1_not_f1U():
 
 @pytest.mark.parametrize("design,k1", [("indirect", {"gndsc.ind_k1": 0.5}), ("direct", {"gndsc.dir_k1": 10.0})])
 def test_negative_fpa_case_holds_with_smaller_k1(fmu_dir, design, k1):
+    """Measured: t_re 11.0 / 11.5 s, e_h(25 s) -3.1 / -12.2 ft (indirect / direct); bounds 13 s and
+    20 ft (1.6x)."""
     r = run_case(case("gamma -3"), design, "switching", stop=STOP, fmu_dir=fmu_dir, extra=k1)["row"]
     assert r["bounded"], r["failure"]
-    assert r["t_re"] < 20.0 and abs(r["e_h"]) < 20.0
+    assert r["t_re"] < 13.0 and abs(r["e_h"]) < 20.0

@@ -205,14 +205,14 @@ def test_hfv_cosim_sensitivity_short(fmu_dir, tmp_path):
 @pytest.mark.parametrize("name", ["gamma +3", "theta -3", "q +5"])
 def test_conventional_design_holds_on_the_same_set(fmu_dir, name, design):
     """docs/results.md: "The conventional design (switching off) holds on the same set". 25 s through
-    the FMUs: bounded, windows re-entered (measured t_re 12.1-23.0 s over 60 s; here the re-entry must
-    happen before 24 s, the end of the run less one second of margin) and the altitude error at 25 s
-    below 20 ft (2 % of the step, the same bound as the switching-on test)."""
+    the FMUs: bounded, windows re-entered (measured t_re 14.95-23.03 s indirect, 12.0-12.9 s direct;
+    the bound 24 s is the end of the run less one second: the indirect gamma +3 case re-enters late)
+    and |e_h(25 s)| below 10 ft (measured 2.2-5.6 ft; 1.8x)."""
     from cosim.global_claim import case, run_case
     r = run_case(case(name), design, "no switching", stop=25.0, fmu_dir=fmu_dir)["row"]
     assert r["bounded"], r["failure"]
     assert r["t_re"] < 24.0
-    assert abs(r["e_h"]) < 20.0
+    assert abs(r["e_h"]) < 10.0
 
 
 # ---- the scheme-study table ---------------------------------------------------------------------
