@@ -22,6 +22,7 @@ import subprocess
 import sys
 import textwrap
 import zipfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -29,6 +30,7 @@ import pytest
 from cosim.inprocess import simulate, with_params
 from fmus.hfv_plant.model import PlantParams, integrate
 
+ROOT = Path(__file__).resolve().parents[1]
 G_TAMPERED = 2 * 32.174
 H, N_OPEN = 0.01, 100
 
@@ -50,7 +52,6 @@ _SCRIPT = textwrap.dedent('''
         return f, {v.name: v.valueReference for v in md.modelVariables}, d
 
     mode, H, n = sys.argv[1], float(sys.argv[2]), int(sys.argv[3])
-    mods = [m for m in sys.modules if m == "fmus" or m.startswith("fmus.")]
     if mode == "open":
         plant, pv, d = open_(sys.argv[4], "plant")
         plant.exitInitializationMode()
@@ -86,9 +87,8 @@ _SCRIPT = textwrap.dedent('''
             for f in (plant, ctrl, pid):
                 f.doStep(k * H, H)
         dirs = [d1, d2, d3]
-    mods += [m for m in sys.modules if (m == "fmus" or m.startswith("fmus.")) and m not in mods]
-    print(json.dumps({"rows": out, "fmus_modules": [getattr(sys.modules[m], "__file__", None) or ""
-                                                    for m in mods]}))
+    files = [getattr(m, "__file__", None) for m in list(sys.modules.values())]
+    print(json.dumps({"rows": out, "modules": [f for f in files if f]}))
     sys.stdout.flush()
     import os
     os._exit(0)  # skip interpreter teardown (pythonfmu exit-time crash, NTNU-IHB/PythonFMU#228)
@@ -104,7 +104,14 @@ def _fresh(tmp_path, *args):
                        capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr[-2000:]
     data = json.loads(p.stdout.strip().splitlines()[-1])
-    return np.array(data["rows"]), data["fmus_modules"]
+    return np.array(data["rows"]), data["modules"]
+
+
+def _check_modules(files):
+    """The fresh process loaded the FMU's maths from an extracted resources/ folder and nothing from
+    the repository's source tree."""
+    assert not [f for f in files if Path(f).resolve().is_relative_to(ROOT)], files
+    assert [f for f in files if "resources" in Path(f).parts and Path(f).name == "model.py"], files
 
 
 def _tampered_copy(fmu_dir, tmp_path):
@@ -143,7 +150,7 @@ def test_bundled_model_py_is_what_a_fresh_process_runs(fmu_dir, tmp_path):
     for bit (same operations in the same order, same platform), and the tampered copy gives the
     tampered maths, so the FMU runs its own resources/ and the comparison can fail."""
     shipped, mods = _fresh(tmp_path, "open", H, N_OPEN, fmu_dir / "HfvPlant.fmu")
-    assert all("resources" in m for m in mods), mods  # fmus came from the FMU's bundle only
+    _check_modules(mods)
     np.testing.assert_array_equal(shipped, _open_loop_maths())
     tampered, _ = _fresh(tmp_path, "open", H, N_OPEN, _tampered_copy(fmu_dir, tmp_path))
     np.testing.assert_array_equal(tampered, _open_loop_maths(G_TAMPERED))
@@ -173,7 +180,7 @@ def test_shipped_closed_loop_equals_inprocess_maths(fmu_dir, tmp_path, design):
     20 s covers the switching transient (m1, m3 < 1) and the adaptation."""
     n = 2000
     rows, mods = _fresh(tmp_path, "closed", H, n, fmu_dir, design)
-    assert all("resources" in m for m in mods), mods
+    _check_modules(mods)
     ref = simulate(H=H, stop=n * H, gndsc=with_params(design=design))
     cols = ["V", "h", "alpha", "gamma", "q", "delta_e", "h_r", "m1", "m3", "norm_w1", "norm_w3", "Phi"]
     for j, c in enumerate(cols):
@@ -193,3 +200,68 @@ def test_master_equals_inprocess_bit_for_bit(fmu_dir, design):
     for col, name in (("plant.h", "h"), ("plant.V", "V"), ("plant.gamma", "gamma"), ("plant.q", "q"),
                       ("gndsc.delta_e", "delta_e"), ("pid.Phi", "Phi"), ("gndsc.m1", "m1")):
         np.testing.assert_array_equal(r[col], ref[name], err_msg=col)
+
+
+_LIBCOSIM = textwrap.dedent('''
+    import json, os, sys
+    from libcosimpy.CosimEnums import CosimVariableType
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from libcosimpy.CosimObserver import CosimObserver
+    from libcosimpy.CosimSlave import CosimLocalSlave
+
+    fmu_dir, stop, h = sys.argv[1], float(sys.argv[2]), float(sys.argv[3])
+    cols = sys.argv[4].split(",")
+    log_output_level(CosimLogLevel.WARNING)
+    files = {"plant": "HfvPlant", "gndsc": "GndscController", "pid": "VelocityPid"}
+    ex = CosimExecution.from_step_size(step_size=int(round(h * 1e9)))
+    idx = {c: ex.add_local_slave(CosimLocalSlave(fmu_path=f"{fmu_dir}/{f}.fmu", instance_name=c))
+           for c, f in files.items()}
+    vrs = {c: {v.name.decode(): v.reference for v in ex.slave_variables(i)} for c, i in idx.items()}
+    for a, av, b, bv in [("plant", "V", "gndsc", "V"), ("plant", "h", "gndsc", "h"),
+                         ("plant", "gamma", "gndsc", "gamma"), ("plant", "theta", "gndsc", "theta"),
+                         ("plant", "q", "gndsc", "q"), ("plant", "V", "pid", "V"),
+                         ("gndsc", "delta_e", "plant", "delta_e"), ("pid", "Phi", "plant", "Phi")]:
+        assert ex.connect_real_variables(idx[a], vrs[a][av], idx[b], vrs[b][bv]) == 0
+    n = int(round(stop / h))
+    ts = CosimObserver.create_time_series(buffer_size=n + 10)
+    ex.add_observer(ts)
+    for c in cols:
+        inst, var = c.split(".")
+        ts.start_time_series(idx[inst], vrs[inst][var], CosimVariableType.REAL)
+    assert ex.simulate_until(int(round(stop * 1e9)))
+    out = {}
+    for c in cols:
+        inst, var = c.split(".")
+        _, steps, values = ts.time_series_real_samples(idx[inst], vrs[inst][var], from_step=0, sample_count=n + 1)
+        out[c] = [list(steps), list(values)]
+    files = [getattr(m, "__file__", None) for m in list(sys.modules.values())]
+    print(json.dumps({"series": out, "modules": [f for f in files if f]}))
+    sys.stdout.flush()
+    os._exit(0)
+''')
+
+
+def test_libcosim_in_a_fresh_process_equals_the_master_bit_for_bit(fmu_dir, tmp_path):
+    """libcosim running the shipped FMUs in a fresh interpreter (no repository on the path) against
+    the fmpy master's Jacobi scheme in this process, at H = 2^-9 s (exact binary times and steps,
+    see test_tool_neutrality.py): bit-equal over 3 s. The fresh process can only run the FMUs'
+    bundled code; this process runs whatever its FMUs import, so the equality holds only if the
+    shipped code equals the source."""
+    pytest.importorskip("libcosimpy")
+    import cosim
+    cols = ["plant.h", "plant.V", "plant.alpha", "plant.q", "gndsc.delta_e", "pid.Phi"]
+    stop, h = 3.0, 2.0 ** -9
+    script = tmp_path / "lc.py"
+    script.write_text(_LIBCOSIM)
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    p = subprocess.run([sys.executable, str(script), str(fmu_dir), str(stop), repr(h), ",".join(cols)],
+                       cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-2000:]
+    data = json.loads(p.stdout.strip().splitlines()[-1])
+    _check_modules(data["modules"])
+    jac = cosim.run(fmu_dir=str(fmu_dir), stop=stop, step=h, scheme="jacobi", record=cols)
+    for c in cols:
+        steps, values = data["series"][c]
+        assert len(steps) >= round(stop / h)
+        np.testing.assert_array_equal(np.array(values), jac[c][np.array(steps)], err_msg=c)
