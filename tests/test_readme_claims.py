@@ -240,3 +240,23 @@ def test_scheme_study_table(fmu_dir):
         for scheme, quoted in cells.items():
             value = got[(design, h, scheme)][metric]
             assert abs(value - quoted) <= 0.05 * abs(quoted), (design, h, metric, scheme, value, quoted)
+
+
+def test_rbf_prefactor_scales_basis_and_adaptation_gain():
+    """README, interpretation 3: with widths of one grid spacing (21 nodes over [-1, 1], spacing 0.1)
+    the prefactor 1/(sqrt(2 pi) sigma) makes the basis ~4x larger (analytic: 1/(sqrt(2 pi) 0.1) =
+    3.989) and the effective step-1 adaptation gain Gamma_f sum(theta^2) ~16x larger (analytic ratio
+    1/(2 pi 0.1^2) = 15.92): 56 instead of 3.5 1/s^2 at its largest over the window (measured 56.42 and
+    3.545; the quoted figures' rounding, 0.5 and 0.05)."""
+    from fmus.gndsc_controller.gndsc import GndscParams
+    from fmus.gndsc_controller.rbf import RbfGrid
+    p = GndscParams()
+    xs = np.linspace(-1.0, 1.0, 2001)
+    plain, scaled = RbfGrid([p.ind_N1], p.rbf_width, False), RbfGrid([p.ind_N1], p.rbf_width, True)
+    k = 1.0 / (math.sqrt(2 * math.pi) * 0.1)
+    for x in (-0.37, 0.0, 0.5):
+        np.testing.assert_allclose(scaled([x]), k * plain([x]), rtol=1e-13)
+    g_plain = max(p.ind_Gamma_f * float(np.sum(plain([x]) ** 2)) for x in xs)
+    g_scaled = max(p.ind_Gamma_f * float(np.sum(scaled([x]) ** 2)) for x in xs)
+    assert abs(g_plain - 3.5) < 0.05 and abs(g_scaled - 56.0) < 0.5
+    assert g_scaled / g_plain == pytest.approx(k ** 2, rel=1e-12)
