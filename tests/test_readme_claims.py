@@ -260,3 +260,16 @@ def test_rbf_prefactor_scales_basis_and_adaptation_gain():
     g_scaled = max(p.ind_Gamma_f * float(np.sum(scaled([x]) ** 2)) for x in xs)
     assert abs(g_plain - 3.5) < 0.05 and abs(g_scaled - 56.0) < 0.5
     assert g_scaled / g_plain == pytest.approx(k ** 2, rel=1e-12)
+
+
+@pytest.mark.parametrize("design, lo, hi", [(1, (0.0015, 0.006), (1.0, 4.0)), (2, (3.5e-5, 1.5e-4), (1e-3, 4e-3))])
+def test_rollback_estimate_in_the_first_second(fmu_dir, design, lo, hi):
+    """README, Rollback: the step-doubling estimate per 10 ms step over the first second is 0.003-2.1
+    (indirect; measured 0.00288-2.15, median 0.016) and 7e-5-0.002 (direct; measured 7.2e-5-1.93e-3).
+    A huge tolerance (no step rejected) gives the plain run's estimates; bounds about 2x either way."""
+    import cosim
+    r = cosim.run(step=0.01, stop=1.0, rollback_tol=1e9, fmu_dir=str(fmu_dir), set={"gndsc.design": design})
+    rb = r.stats["rollback"]
+    b = rb["base_estimates"]
+    assert rb["rejected"] == 0 and len(b) == 100
+    assert lo[0] < b.min() < lo[1] and hi[0] < b.max() < hi[1], (b.min(), b.max())
