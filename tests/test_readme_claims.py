@@ -273,3 +273,62 @@ def test_rollback_estimate_in_the_first_second(fmu_dir, design, lo, hi):
     b = rb["base_estimates"]
     assert rb["rejected"] == 0 and len(b) == 100
     assert lo[0] < b.min() < lo[1] and hi[0] < b.max() < hi[1], (b.min(), b.max())
+
+
+# ---- docs/results.md claims of the global-claim study --------------------------------------------
+
+def test_climb_leaves_the_x1_window(indirect_10ms):
+    """README/results: "The climb needs a flight-path angle of about 0.0105 rad, outside the x1 window
+    [-0.008, 0.008], so m1 drops to 0 during the climb". Measured max gamma 0.01065 rad; m1 = 0 at
+    4.06 s. Tolerance 0.0005 rad (the quoted "about")."""
+    r = indirect_10ms
+    assert abs(np.max(r["gamma"]) - 0.0105) < 5e-4 and np.max(r["gamma"]) > 0.008
+    assert np.min(r["m1"]) == 0.0 and r["time"][np.argmin(r["m1"])] < 15.0
+
+
+@pytest.mark.parametrize("design, name, holds", [("indirect", "nominal (paper)", False), ("indirect", "q -3", False),
+                                                 ("direct", "nominal (paper)", True), ("direct", "q -3", True),
+                                                 ("direct", "gamma +3", False)])
+def test_actuator_limits(fmu_dir, design, name, holds):
+    """docs/results.md: with the plant's limits on (|delta_e| <= 30 deg) and switching on, every
+    indirect case tumbles, the nominal one included, and every direct case except nominal and q -3
+    tumbles. Measured: |alpha| passes 90 deg at 7.5 s (indirect nominal), 6.5 s (direct gamma +3),
+    4.5 s (direct q +3); the direct nominal and q -3 runs hold (t_re 12.1 s, e_h(60 s) 0.019 ft).
+    10 s runs for the tumbles (about 1.3x the latest measured), 25 s for the holding cases."""
+    from cosim.global_claim import case, run_case
+    r = run_case(case(name), design, "switching + limits", stop=25.0 if holds else 10.0, fmu_dir=fmu_dir)["row"]
+    if holds:
+        assert r["bounded"] and r["t_re"] < 14.0 and abs(r["e_h"]) < 10.0, r
+    else:
+        assert not r["bounded"] and r["peak_alpha_deg"] > 90.0, r
+
+
+def _x0(name):
+    from cosim.global_claim import case
+    c = case(name)
+    return (7850.0, 86000.0, c.theta0 - c.gamma0, c.gamma0, c.q0)
+
+
+@pytest.mark.parametrize("design, t_div", [(1, 0.39), (2, 0.94)])
+def test_negative_fpa_divergence_is_not_a_sampling_artefact(design, t_div):
+    """docs/results.md: gamma -3 diverges at H = 2 ms too (in-process, 0.39 s and 0.94 s): the run
+    stops (non-finite plant state) at the quoted time +-0.02 s (rounding of the quote plus a sample)."""
+    r = simulate(H=0.002, stop=5.0, gndsc=with_params(design=design), x0=_x0("gamma -3"))
+    assert abs(r["time"][-1] - t_div) < 0.02
+
+
+@pytest.mark.parametrize("design, settings, name, diverges", [
+    (1, dict(ind_k1=0.5), "gamma -5", True), (2, dict(dir_k1=10.0), "gamma -5", True),
+    (1, dict(fU_margin=3.0), "gamma -3", True), (2, dict(fU_margin=3.0), "gamma -3", True),
+    (1, dict(fU_margin=0.0), "gamma -3", True), (2, dict(fU_margin=0.0), "gamma -3", True),
+    (1, dict(fU_margin=3.0), "gamma -2", True), (2, dict(fU_margin=3.0), "gamma -2", False)])
+def test_fU_margin_and_k1_cases(design, settings, name, diverges):
+    """docs/results.md: "gamma -5 still diverges in-process with those [smaller k1] gains"; f_iU cannot
+    make gamma -3 hold (fU_margin = 3 or 0 diverges); fU_margin = 3 "also breaks gamma -2 for the
+    indirect design in-process" (the direct design holds it). Measured: the diverging runs stop before
+    1.3 s (0.35-1.21 s); the direct gamma -2 run completes 30 s with |alpha| <= 18.4 deg."""
+    r = simulate(H=0.01, stop=5.0 if diverges else 30.0, gndsc=with_params(design=design, **settings), x0=_x0(name))
+    if diverges:
+        assert r["time"][-1] < 2.0
+    else:
+        assert r["time"][-1] == 30.0 and np.degrees(np.max(np.abs(r["alpha"]))) < 25.0
