@@ -332,3 +332,44 @@ def test_fU_margin_and_k1_cases(design, settings, name, diverges):
         assert r["time"][-1] < 2.0
     else:
         assert r["time"][-1] == 30.0 and np.degrees(np.max(np.abs(r["alpha"]))) < 25.0
+
+
+def test_first_pitch_command_figures_of_the_divergence_analysis():
+    """docs/results.md, "Why gamma0 <= -0.024 rad diverges", item 1, at gamma0 = -0.024 rad (indirect,
+    m1 = 0): x2c(0) ~ 1.03 rad, of which f1U/g1 adds 0.14 rad (measured 1.0302 and 0.1338: the
+    quotes' rounding, 0.005 and 0.01); g1_hat ~ 0.067 1/s (from x2c without f1U: (k1 |x1t| +
+    gammadot_d)/x2c = 0.0670); direct: x2c = -k1 x1t = 0.48 rad exactly (k1 = 20)."""
+    from cosim.global_claim import case
+    from fmus.gndsc_controller.gndsc import Gndsc, GndscParams, Measurement
+    c = case("gamma -3")
+    y = Measurement(7850.0, 86000.0, c.gamma0, c.theta0, 0.0, 87000.0)
+
+    def ev(**kw):
+        g = Gndsc(GndscParams(**kw))
+        return g.evaluate(g.start(y), y)
+
+    full, bare = ev(), ev(fU_margin=0.0)
+    assert full.m1 == 0.0
+    assert abs(full.x2c - 1.03) < 0.005 and abs((full.x2c - bare.x2c) - 0.14) < 0.01
+    g1 = (2.0 * 0.024 + bare.gammadot_d) / bare.x2c
+    assert abs(g1 - 0.067) < 0.0005
+    assert ev(design=2).x2c == pytest.approx(0.48, rel=1e-12)
+
+
+def test_plant_facts_of_the_divergence_analysis():
+    """docs/results.md, item 2: the short-period pole sqrt(qbar S cbar (CM_a + 2 CM_a2 alpha)/Iyy) is
+    1.8 1/s at trim and 3.2 1/s at alpha = 0.55 rad (measured 1.838, 3.221 at V = 7850 ft/s, h = 86000
+    ft); statically stable (CM_a + 2 CM_a2 alpha < 0) below alpha = -CM_a/(2 CM_a2) = -0.17 rad; the
+    thrust fit turns negative above alpha = 0.22 rad at the trim Phi and 0.36 rad at Phi = 1 (measured
+    0.2197, 0.3609)."""
+    from scipy.optimize import brentq
+    from fmus.hfv_plant.model import PlantParams, forces
+    p = PlantParams()
+    alpha_t, de_t, phi_t = trim(7850.0, 86000.0)
+    qbar = forces(7850.0, 86000.0, alpha_t, de_t, phi_t)[-1]
+    pole = lambda a: math.sqrt(qbar * p.S * p.cbar * (p.CM_a + 2 * p.CM_a2 * a) / p.Iyy)
+    assert abs(pole(alpha_t) - 1.8) < 0.05 and abs(pole(0.55) - 3.2) < 0.05
+    assert abs(-p.CM_a / (2 * p.CM_a2) - (-0.17)) < 0.005
+    T = lambda a, Phi: forces(7850.0, 86000.0, a, de_t, Phi)[0]
+    assert abs(brentq(lambda a: T(a, phi_t), 0.1, 1.0) - 0.22) < 0.005
+    assert abs(brentq(lambda a: T(a, 1.0), 0.1, 1.0) - 0.36) < 0.005
