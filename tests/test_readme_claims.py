@@ -373,3 +373,19 @@ def test_plant_facts_of_the_divergence_analysis():
     T = lambda a, Phi: forces(7850.0, 86000.0, a, de_t, Phi)[0]
     assert abs(brentq(lambda a: T(a, phi_t), 0.1, 1.0) - 0.22) < 0.005
     assert abs(brentq(lambda a: T(a, 1.0), 0.1, 1.0) - 0.36) < 0.005
+
+
+@pytest.mark.parametrize("design", [1, 2])
+def test_first_samples_of_m3_and_the_new_trim(design):
+    """docs/results.md, section 1: m3(0) = 0.9998 at the very first sample (q0 = 0 inside its
+    window); the direct design's m3 is 0 from the first step on (through 1 s), the indirect one's drops
+    below 0.01 within the first second; the new trim is alpha, delta_e, Phi = 0.06171 rad, 0.2791 rad,
+    0.1602 (tolerances: the quoted digits)."""
+    r = simulate(H=0.01, stop=1.0, gndsc=with_params(design=design))
+    assert abs(r["m3"][0] - 0.9998) < 5e-5
+    if design == 2:
+        assert np.all(r["m3"][1:] == 0.0)
+    else:
+        assert np.min(r["m3"]) < 0.01
+    alpha, de, phi = trim(8250.0, 87000.0)
+    assert abs(alpha - 0.06171) < 5e-6 and abs(de - 0.2791) < 5e-5 and abs(phi - 0.1602) < 5e-5
