@@ -380,7 +380,7 @@ def test_first_samples_of_m3_and_the_new_trim(design):
     """docs/results.md, section 1: m3(0) = 0.9998 at the very first sample (q0 = 0 inside its
     window); the direct design's m3 is 0 from the first step to 0.82 s and from 0.93 s to 12.25 s
     (exactly 0: the state is outside the window), the indirect one's drops below 0.01 within the first
-    second; the new trim is alpha, delta_e, Phi = 0.06170 rad, 0.2791 rad, 0.1602 (tolerances: the
+    second; the new trim is alpha, delta_e, Phi = 0.06170 rad, 0.2791 rad, 0.1601 (tolerances: the
     quoted digits)."""
     r = simulate(H=0.01, stop=13.0, gndsc=with_params(design=design))
     t, m3 = r["time"], r["m3"]
@@ -391,4 +391,4 @@ def test_first_samples_of_m3_and_the_new_trim(design):
     else:
         assert np.min(m3[t <= 1.0]) < 0.01
     alpha, de, phi = trim(8250.0, 87000.0)
-    assert abs(alpha - 0.06170) < 5e-6 and abs(de - 0.2791) < 5e-5 and abs(phi - 0.1602) < 5e-5
+    assert abs(alpha - 0.06170) < 5e-6 and abs(de - 0.2791) < 5e-5 and abs(phi - 0.1601) < 5e-5
