@@ -392,3 +392,33 @@ def test_first_samples_of_m3_and_the_new_trim(design):
         assert np.min(m3[t <= 1.0]) < 0.01
     alpha, de, phi = trim(8250.0, 87000.0)
     assert abs(alpha - 0.06170) < 5e-6 and abs(de - 0.2791) < 5e-5 and abs(phi - 0.1601) < 5e-5
+
+
+# ---- the step-size sensitivity tables -------------------------------------------------------------
+
+# README, "Step-size sensitivity": rows H = 10 ms of the communication-step tables against H = 1 ms
+# (max over 0-100 s on the 0.1 s grid): h [ft], V [ft/s], gamma [rad], delta_e [deg], max |h - h_r| [ft]
+SENS_10MS = {1: (0.527, 0.0507, 0.000111, 263.0, 9.32), 2: (0.762, 0.0105, 8.12e-05, 0.522, 19.9)}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("design", [1, 2], ids=["indirect", "direct"])
+def test_sensitivity_table_rows(design):
+    """The README's H = 10 ms rows of both communication-step tables, and the 50 ms row (indirect:
+    "failed (plant step refused at t = 4.25 s)"; direct: h max 3.81 ft), recomputed on the in-process
+    loop (the same bits as the master, test_shipped_fmus.py); ~10 s per design for the 1 ms reference.
+    Tolerance 1 % (3 quoted figures; the indirect delta_e error is chatter, measured 263.5 deg)."""
+    ref = simulate(H=0.001, stop=100.0, gndsc=with_params(design=design))
+    r = simulate(H=0.01, stop=100.0, gndsc=with_params(design=design))
+    got = (np.max(np.abs(r["h"][::10] - ref["h"][::100])), np.max(np.abs(r["V"][::10] - ref["V"][::100])),
+           np.max(np.abs(r["gamma"][::10] - ref["gamma"][::100])),
+           np.degrees(np.max(np.abs(r["delta_e"][::10] - ref["delta_e"][::100]))),
+           np.max(np.abs(r["h"] - r["h_r"])))
+    for g, quoted in zip(got, SENS_10MS[design]):
+        assert abs(g - quoted) <= 0.01 * quoted, (got, SENS_10MS[design])
+    r50 = simulate(H=0.05, stop=100.0, gndsc=with_params(design=design))
+    if design == 1:
+        assert abs(r50["time"][-1] - 4.25) < 1e-9
+    else:
+        assert len(r50["time"]) == 2001
+        assert abs(np.max(np.abs(r50["h"][::2] - ref["h"][::100])) - 3.81) < 0.01 * 3.81
