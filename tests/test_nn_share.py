@@ -4,8 +4,8 @@ In-process loop (``cosim.inprocess.simulate``: the source maths, bit-identical t
 test_shipped_fmus.py), 60 s at H = 10 ms. "Frozen" sets the adaptation gains to 1e-12 (the laws'
 parameters must stay > 0): indirect ``ind_Gamma_f = ind_gamma_g = 1e-12``, direct
 ``dir_Gamma = dir_rho = 1e-12``; the weights then stay below 1e-11 and the estimates at their start
-values. The figure of merit is max |e_h| after 20 s (after the climb, once m1 = m3 = 1 and the NN term
-acts). Numbers are in docs/results.md, section "The neural network's share".
+values. The figure of merit is max |e_h| after 20 s (after the climb: m1 is back at 1 from ~20 s, m3 from
+~27 s). Numbers are in docs/results.md, section "The neural network's share".
 
 Perturbations: "+" is dCL = dCD = +0.2, dT = -0.2 (the harder case for the frozen indirect
 design), "-" is the opposite signs.
