@@ -108,10 +108,10 @@ def _fresh(tmp_path, *args):
 
 
 def _check_modules(files):
-    """The fresh process loaded the FMU's maths from an extracted resources/ folder and nothing from
-    the repository's source tree."""
+    """The fresh process loaded the plant maths (a hfv_plant/model.py) from the FMU's bundle and
+    nothing from the repository's source tree."""
     assert not [f for f in files if Path(f).resolve().is_relative_to(ROOT)], files
-    assert [f for f in files if "resources" in Path(f).parts and Path(f).name == "model.py"], files
+    assert [f for f in files if Path(f).name == "model.py" and Path(f).parent.name == "hfv_plant"], files
 
 
 def _tampered_copy(fmu_dir, tmp_path):
