@@ -422,3 +422,15 @@ def test_sensitivity_table_rows(design):
     else:
         assert len(r50["time"]) == 2001
         assert abs(np.max(np.abs(r50["h"][::2] - ref["h"][::100])) - 3.81) < 0.01 * 3.81
+
+
+def test_dsc_filter_chain_gain():
+    """docs/results.md: the two DSC filters turn x2c into delta_e with a gain 1/(alpha2 alpha3 g3)
+    ~ 270, g3 = qbar S cbar |CM_de| / Iyy at the initial flight condition (1.478 1/s^2: 270.6)."""
+    from fmus.gndsc_controller.gndsc import GndscParams
+    from fmus.hfv_plant.model import PlantParams, forces
+    p, c = PlantParams(), GndscParams()
+    alpha_t, de_t, phi_t = trim(7850.0, 86000.0)
+    qbar = forces(7850.0, 86000.0, alpha_t, de_t, phi_t)[-1]
+    g3 = qbar * p.S * p.cbar * abs(p.CM_de) / p.Iyy
+    assert abs(1.0 / (c.alpha2 * c.alpha3 * g3) - 270.0) < 5.0
