@@ -434,3 +434,18 @@ def test_dsc_filter_chain_gain():
     qbar = forces(7850.0, 86000.0, alpha_t, de_t, phi_t)[-1]
     g3 = qbar * p.S * p.cbar * abs(p.CM_de) / p.Iyy
     assert abs(1.0 / (c.alpha2 * c.alpha3 * g3) - 270.0) < 5.0
+
+
+def test_cli_run_rebuilds_stale_default_fmus(fmu_dir, tmp_path):
+    """The same through `hfv-cosim run` with the shipped system: the default folder build/fmus (under
+    the working directory) holds an FMU older than fmus/; run rebuilds it, says so on stderr, and
+    runs; a second run finds nothing to rebuild."""
+    d = tmp_path / "build" / "fmus"
+    shutil.copytree(fmu_dir, d)
+    os.utime(d / "HfvPlant.fmu", (1.0, 1.0))
+    p = _cli(tmp_path, "run", "--stop", "0.1", "--out", tmp_path / "r.csv", "--quiet")
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert "building HfvPlant into" in p.stderr and "older than fmus/" in p.stderr, p.stderr
+    assert (d / "HfvPlant.fmu").stat().st_mtime > 1e9
+    p = _cli(tmp_path, "run", "--stop", "0.1", "--out", tmp_path / "r.csv", "--quiet")
+    assert p.returncode == 0 and "building" not in p.stderr, p.stderr
