@@ -18,12 +18,15 @@ import copy
 import datetime
 import math
 import operator
+import uuid
 from dataclasses import dataclass
 from typing import Any, Callable, Dict, Iterable, List, Optional, Sequence, Tuple
 
 import numpy as np
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real
 from pythonfmu.enums import Fmi2Status
+
+from .. import BUILD_GUID
 
 # Units used by the FMUs, as FMI 2.0 UnitDefinitions: name -> SI base-unit exponents and factor.
 UNITS: Dict[str, Dict[str, float]] = {
@@ -100,6 +103,8 @@ class CoSimSlave(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        if BUILD_GUID is not None:  # a bundled copy: the guid its unique package name comes from
+            self.guid = uuid.UUID(BUILD_GUID)
         self._units: Dict[str, str] = {}
         self._bounds: Dict[str, Bound] = {}
         self._deps: Dict[str, List[str]] = {}

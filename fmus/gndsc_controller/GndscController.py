@@ -5,14 +5,14 @@ outputs at a communication point are the control law evaluated on the current in
 states (direct feedthrough, declared in the model structure); ``doStep`` then advances the internal
 states over the step with the inputs held.
 """
-import fmus.common  # noqa: F401  (first: checks the run-time requirements with a clear message)
+from .. import common  # noqa: F401  (first: checks the run-time requirements with a clear message)
 import dataclasses
 import operator
 
 import numpy as np
 
-from fmus.common.slave import Bound, CoSimSlave, NONNEGATIVE, POSITIVE
-from fmus.gndsc_controller.gndsc import Evaluation, Gndsc, GndscParams, Measurement
+from ..common.slave import Bound, CoSimSlave, NONNEGATIVE, POSITIVE
+from .gndsc import Evaluation, Gndsc, GndscParams, Measurement
 
 _INT1 = Bound(1, None)
 

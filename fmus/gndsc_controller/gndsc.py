@@ -24,10 +24,10 @@ from typing import Callable, Dict, Optional, Tuple
 
 import numpy as np
 
-from fmus.common import prefilter
-from fmus.gndsc_controller.rbf import RbfGrid
-from fmus.gndsc_controller.switching import normalize, smooth_switch
-from fmus.hfv_plant.model import PlantParams
+from ..common import prefilter
+from .rbf import RbfGrid
+from .switching import normalize, smooth_switch
+from ..hfv_plant.model import PlantParams
 
 INDIRECT, DIRECT = 1, 2
 

@@ -7,12 +7,12 @@ The diagnostic outputs (thrust, drag, lift, pitch moment, dynamic pressure) are 
 current state and the current (clipped, if ``limits``) inputs, so ``T`` and ``Myy`` do depend
 directly on the inputs.
 """
-import fmus.common  # noqa: F401  (first: checks the run-time requirements with a clear message)
+from .. import common  # noqa: F401  (first: checks the run-time requirements with a clear message)
 import math
 import operator
 
-from fmus.common.slave import Bound, CoSimSlave, POSITIVE
-from fmus.hfv_plant.model import H_CRUISE, V_CRUISE, PlantParams, forces, integrate, trim
+from ..common.slave import Bound, CoSimSlave, POSITIVE
+from .model import H_CRUISE, V_CRUISE, PlantParams, forces, integrate, trim
 
 #: Level-flight trim (alpha [rad], delta_e [rad], Phi [1]) at the paper's flight condition, nominal
 #: model: the start values of the inputs.

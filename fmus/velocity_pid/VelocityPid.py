@@ -1,10 +1,10 @@
 """VelocityPid FMU: the velocity PID of Section VI as an FMI 2.0 co-simulation slave."""
-import fmus.common  # noqa: F401  (first: checks the run-time requirements with a clear message)
+from .. import common  # noqa: F401  (first: checks the run-time requirements with a clear message)
 import numpy as np
 
-from fmus.common.prefilter import step as prefilter_step
-from fmus.common.slave import Bound, CoSimSlave, POSITIVE, NONNEGATIVE
-from fmus.velocity_pid.pid import PidGains, PidState, advance, output
+from ..common.prefilter import step as prefilter_step
+from ..common.slave import Bound, CoSimSlave, POSITIVE, NONNEGATIVE
+from .pid import PidGains, PidState, advance, output
 
 
 class VelocityPid(CoSimSlave):

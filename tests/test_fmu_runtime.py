@@ -1,0 +1,233 @@
+"""The FMUs in other hosts' processes: no crash at exit, each FMU runs its own bundled code, numpy is
+all they need, FMI argument checks. Every check runs in fresh Python processes (what is measured
+is how a process ends, or what a process imports)."""
+from __future__ import annotations
+
+import itertools
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import textwrap
+import zipfile
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import pytest
+
+from cosim.build import build_fmus
+
+ROOT = Path(__file__).resolve().parents[1]
+NAMES = ("HfvPlant", "GndscController", "VelocityPid")
+ABORT = re.compile(r"corrupted|free\(\)|double free|Aborted|core dumped|Segmentation", re.I)
+
+
+def _env():
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(ROOT)
+    return env
+
+
+def _python(code: str, *args, cwd=None, timeout=300):
+    return subprocess.run([sys.executable, "-c", textwrap.dedent(code), *map(str, args)], capture_output=True,
+                          text=True, timeout=timeout, cwd=cwd, env=_env())
+
+
+def _many(jobs):
+    """Run (code, args) jobs two at a time; return the CompletedProcess of each."""
+    with ThreadPoolExecutor(2) as pool:
+        return list(pool.map(lambda job: _python(job[0], *job[1]), jobs))
+
+
+# ---- 1. no crash at exit ------------------------------------------------------------------------
+_FMPY_LIFE = """
+import sys
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+fmu = sys.argv[1]
+md = read_model_description(fmu)
+d = extract(fmu)
+for k in range(2):
+    s = FMU2Slave(guid=md.guid, unzipDirectory=d, modelIdentifier=md.coSimulation.modelIdentifier,
+                  instanceName=f"i{k}")
+    s.instantiate()
+    s.setupExperiment(startTime=0.0)
+    s.enterInitializationMode()
+    s.exitInitializationMode()
+    t = 0.0
+    for n in range(50):
+        s.doStep(currentCommunicationPoint=n * 0.01, communicationStepSize=0.01)
+    s.terminate()
+    s.freeInstance()
+print("DONE", flush=True)
+"""
+
+
+@pytest.mark.slow
+def test_no_crash_at_exit_fmpy(fmu_dir):
+    """20 fresh processes per FMU: load with fmpy, instantiate twice, step, terminate, free, exit 0.
+    (Before the compensation in fmus/common/entry_template.py about a third of them aborted.)"""
+    jobs = [(_FMPY_LIFE, [fmu_dir / f"{n}.fmu"]) for n in NAMES for _ in range(20)]
+    bad = [(j[1][0].name, r.returncode, (r.stdout + r.stderr)[-300:]) for j, r in zip(jobs, _many(jobs))
+           if r.returncode != 0 or "DONE" not in r.stdout or ABORT.search(r.stderr)]
+    assert not bad, bad
+
+
+_LIBCOSIM_LIFE = """
+import sys
+from libcosimpy.CosimExecution import CosimExecution
+from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+from libcosimpy.CosimSlave import CosimLocalSlave
+log_output_level(CosimLogLevel.ERROR)
+ex = CosimExecution.from_step_size(step_size=10_000_000)
+for k in range(2):
+    for path in sys.argv[1:]:
+        assert ex.add_local_slave(CosimLocalSlave(fmu_path=path, instance_name=f"i{k}_{len(path)}_{path[-12:]}")) >= 0
+assert ex.simulate_until(500_000_000)
+del ex
+print("DONE", flush=True)
+"""
+
+
+@pytest.mark.slow
+def test_no_crash_at_exit_libcosim(fmu_dir):
+    """20 fresh processes, each running two instances of every FMU in libcosim for 0.5 s, exit 0."""
+    pytest.importorskip("libcosimpy")
+    args = [fmu_dir / f"{n}.fmu" for n in NAMES]
+    results = _many([(_LIBCOSIM_LIFE, args)] * 20)
+    bad = [(r.returncode, (r.stdout + r.stderr)[-300:]) for r in results
+           if r.returncode != 0 or "DONE" not in r.stdout or ABORT.search(r.stderr)]
+    assert not bad, bad
+
+
+# ---- 2. each FMU runs its own code ----------------------------------------------------------------
+_ORDER = """
+import os, sys
+import fmpy
+for path in sys.argv[1:]:
+    r = fmpy.simulate_fmu(path, stop_time=0.05, output_interval=0.01)   # extracts, then removes its folder
+    assert len(r) == 6, (path, len(r))
+print("DONE", flush=True)
+"""
+
+
+def test_all_load_orders(fmu_dir):
+    """simulate_fmu of the three FMUs one after another in one process, in each of the 6 orders."""
+    orders = list(itertools.permutations(NAMES))
+    results = _many([(_ORDER, [fmu_dir / f"{n}.fmu" for n in order]) for order in orders])
+    bad = [(o, r.returncode, (r.stdout + r.stderr)[-500:]) for o, r in zip(orders, results)
+           if r.returncode != 0 or "DONE" not in r.stdout]
+    assert not bad, bad
+
+
+def _package(fmu: Path) -> str:
+    with zipfile.ZipFile(fmu) as z:
+        return json.loads(z.read("resources/hfv_cosim_entry.json"))["package"]
+
+
+def test_bundle_names_unique_per_build(fmu_dir, tmp_path):
+    """The bundled package is named after the model and the build's guid (the FMU's guid)."""
+    from fmpy import read_model_description
+
+    again = build_fmus(tmp_path, names=["HfvPlant"])["HfvPlant"]
+    for fmu in (fmu_dir / "HfvPlant.fmu", again):
+        guid = read_model_description(fmu).guid.strip("{}")
+        assert _package(fmu) == "hfv_cosim_HfvPlant_" + guid.replace("-", "")
+    assert _package(again) != _package(fmu_dir / "HfvPlant.fmu")
+    names = {_package(fmu_dir / f"{n}.fmu") for n in NAMES}
+    assert len(names) == 3 and not any(n == "fmus" for n in names)
+
+
+_TWO_BUILDS = """
+import sys
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+def h_of(fmu, name):
+    md = read_model_description(fmu)
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    s = FMU2Slave(guid=md.guid, unzipDirectory=extract(fmu), modelIdentifier="HfvPlant", instanceName=name)
+    s.instantiate(); s.setupExperiment(startTime=0.0); s.enterInitializationMode(); s.exitInitializationMode()
+    return s, vr
+a, va = h_of(sys.argv[1], "a")
+b, vb = h_of(sys.argv[2], "b")
+c, vc = h_of(sys.argv[1], "c")      # the first build again, after the second one was loaded
+print("H", a.getReal([va["h"]])[0], b.getReal([vb["h"]])[0], c.getReal([vc["h"]])[0], flush=True)
+import importlib, sys as s
+mods = sorted({m.split(".")[0] for m in s.modules if m.startswith("hfv_cosim_")})
+print("MODS", " ".join(mods), flush=True)
+"""
+
+
+def test_two_builds_side_by_side(fmu_dir, tmp_path):
+    """A second build of HfvPlant with another default h0 (86000 -> 90000 ft), loaded in one process
+    beside the first: each instance behaves as its own build (its h output is its own h0)."""
+    src = tmp_path / "src" / "fmus"
+    shutil.copytree(ROOT / "fmus", src, ignore=shutil.ignore_patterns("__pycache__"))
+    plant = src / "hfv_plant" / "HfvPlant.py"
+    text = plant.read_text()
+    old = 'self.real("h0", "parameter", H_CRUISE,'
+    assert text.count(old) == 1
+    plant.write_text(text.replace(old, 'self.real("h0", "parameter", 90000.0,'))
+    other = build_fmus(tmp_path / "other", names=["HfvPlant"], source=src)["HfvPlant"]
+    r = _python(_TWO_BUILDS, fmu_dir / "HfvPlant.fmu", other)
+    assert r.returncode == 0, r.stdout + r.stderr
+    h = [float(x) for x in re.search(r"^H (.*)$", r.stdout, re.M).group(1).split()]
+    assert h == [86000.0, 90000.0, 86000.0]
+    mods = re.search(r"^MODS (.*)$", r.stdout, re.M).group(1).split()
+    assert mods == sorted([_package(fmu_dir / "HfvPlant.fmu"), _package(other)])
+
+
+_SOURCE_IMPORTED = """
+import os, sys
+import fmus, fmus.common.slave, fmus.hfv_plant.HfvPlant, fmus.gndsc_controller.GndscController
+import fmus.velocity_pid.VelocityPid
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+for path in sys.argv[1:]:
+    md = read_model_description(path)
+    d = extract(path)
+    s = FMU2Slave(guid=md.guid, unzipDirectory=d, modelIdentifier=md.coSimulation.modelIdentifier,
+                  instanceName="x")
+    s.instantiate(); s.setupExperiment(startTime=0.0); s.enterInitializationMode(); s.exitInitializationMode()
+    s.doStep(0.0, 0.01)
+    res = os.path.realpath(os.path.join(d, "resources"))
+    mine = [m for m in sys.modules.values()
+            if m.__name__.startswith("hfv_cosim_" + md.coSimulation.modelIdentifier + "_")]
+    assert len(mine) >= 4, [m.__name__ for m in mine]
+    for m in mine:
+        assert os.path.realpath(m.__file__).startswith(res + os.sep), (m.__name__, m.__file__, res)
+    print("OK", md.coSimulation.modelIdentifier, len(mine), flush=True)
+    s.terminate(); s.freeInstance()
+src = os.path.realpath(os.path.dirname(fmus.__file__))
+assert all(os.path.realpath(m.__file__).startswith(src) for n, m in sys.modules.items()
+           if n == "fmus" or n.startswith("fmus.")), "the source package was replaced"
+print("DONE", flush=True)
+"""
+
+
+def test_bundled_code_runs_with_source_imported(fmu_dir):
+    """A host that has the project's own ``fmus`` imported: each FMU still runs the modules from its
+    own extracted ``resources/`` (every module of its package, __file__ checked)."""
+    r = _python(_SOURCE_IMPORTED, *[fmu_dir / f"{n}.fmu" for n in NAMES])
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert r.stdout.count("OK ") == 3 and "DONE" in r.stdout
+
+
+_MASTER = """
+import os, sys, tempfile
+import cosim
+res = cosim.run(stop=0.05, step=0.01, fmu_dir=sys.argv[1])
+mods = {n: m for n, m in sys.modules.items() if n.startswith("hfv_cosim_")}
+tops = sorted({n.split(".")[0] for n in mods})
+print("TOPS", " ".join(t.split("_")[2] for t in tops), flush=True)
+assert "fmus.hfv_plant.HfvPlant" not in sys.modules
+"""
+
+
+def test_master_runs_bundled_code(fmu_dir):
+    """cosim.run loads the three bundles (and not the source FMU classes) in its own process."""
+    r = _python(_MASTER, fmu_dir)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert re.search(r"^TOPS (.*)$", r.stdout, re.M).group(1).split() == sorted(NAMES)
