@@ -102,6 +102,20 @@ def test_no_crash_at_exit_libcosim(fmu_dir):
     assert not bad, bad
 
 
+@pytest.mark.slow
+def test_dask_campaign_shuts_down_cleanly(fmu_dir, tmp_path):
+    """A small campaign on a local Dask cluster (2 worker processes): exit 0, no abort in any output."""
+    pytest.importorskip("distributed")
+    r = subprocess.run([sys.executable, "-m", "cosim.cli", "campaign", "--fmus", str(fmu_dir), "--grid",
+                        "plant.dCL=-0.1,0,0.1,0.2", "--stop", "1", "--workers", "2", "--no-plot", "--quiet",
+                        "--out", str(tmp_path / "c")], capture_output=True, text=True, timeout=600,
+                       env=_env(), cwd=tmp_path)
+    out = r.stdout + r.stderr
+    assert r.returncode == 0, out
+    assert not ABORT.search(out), out
+    assert (tmp_path / "c" / "campaign.csv").is_file()
+
+
 # ---- 2. each FMU runs its own code ----------------------------------------------------------------
 _ORDER = """
 import os, sys
@@ -231,3 +245,67 @@ def test_master_runs_bundled_code(fmu_dir):
     r = _python(_MASTER, fmu_dir)
     assert r.returncode == 0, r.stdout + r.stderr
     assert re.search(r"^TOPS (.*)$", r.stdout, re.M).group(1).split() == sorted(NAMES)
+
+
+# ---- 3. numpy is all the FMUs need ------------------------------------------------------------
+_NO_SCIPY = """
+import sys
+class Block:                      # as on a machine without scipy
+    def find_spec(self, fullname, path=None, target=None):
+        if fullname == "scipy" or fullname.startswith("scipy."):
+            raise ModuleNotFoundError(f"No module named {fullname!r}", name=fullname)
+        return None
+sys.meta_path.insert(0, Block())
+for m in [m for m in sys.modules if m == "scipy" or m.startswith("scipy.")]:
+    del sys.modules[m]
+try:
+    import scipy
+    raise SystemExit("scipy still importable")
+except ModuleNotFoundError:
+    pass
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+for path in sys.argv[1:]:
+    md = read_model_description(path)
+    s = FMU2Slave(guid=md.guid, unzipDirectory=extract(path), modelIdentifier=md.coSimulation.modelIdentifier,
+                  instanceName="x")
+    s.instantiate(); s.setupExperiment(startTime=0.0); s.enterInitializationMode(); s.exitInitializationMode()
+    for n in range(20):
+        s.doStep(n * 0.01, 0.01)      # fmpy raises on a status above warning
+    vr = [v.valueReference for v in md.modelVariables if v.causality == "output"]
+    values = s.getReal(vr)
+    assert all(v == v for v in values)
+    s.terminate(); s.freeInstance()
+    print("OK", md.coSimulation.modelIdentifier, flush=True)
+assert not [m for m in sys.modules if m.startswith("scipy")]
+print("DONE", flush=True)
+"""
+
+
+def test_fmus_run_without_scipy(fmu_dir):
+    """All three FMUs instantiate and step in a Python where scipy cannot be imported."""
+    r = _python(_NO_SCIPY, *[fmu_dir / f"{n}.fmu" for n in NAMES])
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert r.stdout.count("OK ") == 3 and "DONE" in r.stdout
+
+
+def test_numpy_expm_matches_series():
+    """The prefilter's numpy matrix exponential against scipy's and, for a triangular matrix,
+    against the closed form exp(a t) (a Jordan block: t e^{at}, t^2/2 e^{at})."""
+    import math
+
+    import numpy as np
+    import scipy.linalg
+
+    from fmus.common import prefilter
+
+    rng = np.random.default_rng(1)
+    for scale in (1e-3, 0.02, 0.5, 3.0, 20.0):
+        M = rng.normal(size=(4, 4)) * scale
+        E = prefilter.expm(M)
+        assert np.allclose(E, scipy.linalg.expm(M), rtol=1e-13, atol=1e-13 * np.abs(E).max())
+    a, t = -0.7, 2.5
+    J = np.array([[a, 1.0, 0.0], [0.0, a, 1.0], [0.0, 0.0, a]]) * t
+    e = math.exp(a * t)
+    ref = np.array([[e, t * e, t * t / 2 * e], [0, e, t * e], [0, 0, e]])
+    assert np.allclose(prefilter.expm(J), ref, rtol=1e-15, atol=1e-16)

@@ -528,12 +528,12 @@ _MISSING = textwrap.dedent(r"""
 
 
 @pytest.mark.parametrize("name,blocked", [("HfvPlant", "numpy"), ("VelocityPid", "numpy"),
-                                          ("GndscController", "scipy"), ("HfvPlant", "scipy")])
+                                          ("GndscController", "numpy")])
 def test_missing_runtime_package_fails_cleanly(fmu_dir, name, blocked, tmp_path):
-    """numpy and scipy are imported when the FMU is instantiated (module level: fmus.common.slave imports
-    numpy, fmus.common.prefilter imports scipy.linalg, the plant computes its trim with
-    scipy.optimize at import). Without them fmi2Instantiate returns NULL: no segfault, the process
-    goes on, and the Python traceback naming the missing module reaches stderr (and the FMI logger)."""
+    """numpy is imported when the FMU is instantiated (the FMUs' only requirement outside the standard
+    library; without scipy they run: tests/test_fmu_runtime.py). Without it fmi2Instantiate returns
+    NULL: no segfault, the process goes on, and the Python traceback naming the missing module
+    reaches stderr (and the FMI logger)."""
     r = subprocess.run([sys.executable, "-c", _MISSING, _fmu(fmu_dir, name), blocked],
                        capture_output=True, text=True, timeout=120, cwd=tmp_path)
     out = r.stdout + r.stderr
@@ -541,4 +541,4 @@ def test_missing_runtime_package_fails_cleanly(fmu_dir, name, blocked, tmp_path)
     assert r.returncode == 3, out                            # a handled failure, not a signal
     assert "INSTANTIATE FAILED" in r.stdout
     assert f"No module named '{blocked}" in out, out        # the cause is named
-    assert "need numpy>=1.26 and scipy>=1.11 in the Python 3.11" in out, out  # and what to install
+    assert "need numpy>=1.26 in the Python 3.11" in out, out  # and what to install

@@ -8,10 +8,10 @@ hold) and the state is advanced by the exact discretization of that hold.
 """
 from __future__ import annotations
 
+import math
 from functools import lru_cache
 
 import numpy as np
-from scipy.linalg import expm
 
 
 def coefficients(wn1: float, wn2: float, z: float):
@@ -27,6 +27,27 @@ def continuous(wn1: float, wn2: float, z: float):
     A = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [-a0, -a1, -a2]])
     B = np.array([0.0, 0.0, a0])
     return A, B
+
+
+def expm(M: np.ndarray) -> np.ndarray:
+    """exp(M) of a small square matrix, numpy only (the FMUs do not need scipy): scaling and
+    squaring with the Taylor series summed in long double until the terms stop changing the sum,
+    rounded to float64 at the end."""
+    X = np.asarray(M, dtype=np.longdouble)
+    norm = float(np.max(np.sum(np.abs(X), axis=0))) if X.size else 0.0
+    s = max(0, int(math.ceil(math.log2(norm))) + 1) if norm > 0.5 else 0
+    X = X / (2 ** s)
+    E = np.eye(X.shape[0], dtype=np.longdouble)
+    term = E.copy()
+    for k in range(1, 40):
+        term = term @ X / k
+        new = E + term
+        if np.array_equal(new, E):
+            break
+        E = new
+    for _ in range(s):
+        E = E @ E
+    return E.astype(float)
 
 
 @lru_cache(maxsize=64)

@@ -403,9 +403,9 @@ def trim(V: float = V_CRUISE, h: float = H_CRUISE, p: Params = NOMINAL,
          guess: Tuple[float, float, float] = (0.065, 0.28, 0.16)) -> Tuple[float, float, float]:
     """Level-flight trim: ``gamma = q = 0`` and ``Vdot = gammadot = qdot = 0``.
 
-    Solves the three equations for ``(alpha, delta_e, Phi)`` with :func:`scipy.optimize.fsolve`
-    from ``guess`` (the default is near the cruise trim of MODEL.md), using the full model,
-    ``T sin(alpha)`` included.
+    Solves the three equations for ``(alpha, delta_e, Phi)`` by Newton's method (central-difference
+    Jacobian, plain Python: the FMUs need no scipy) from ``guess`` (the default is near the cruise
+    trim), using the full model, ``T sin(alpha)`` included.
 
     Parameters
     ----------
@@ -432,8 +432,6 @@ def trim(V: float = V_CRUISE, h: float = H_CRUISE, p: Params = NOMINAL,
     RuntimeError
         If the solver does not converge to a residual below 1e-9 (scaled).
     """
-    from scipy.optimize import fsolve
-
     c = _coeffs(p)
     V, h = float(V), float(h)
 
@@ -443,7 +441,45 @@ def trim(V: float = V_CRUISE, h: float = H_CRUISE, p: Params = NOMINAL,
         # Scale to comparable magnitudes: accelerations by g, rates by g/V.
         return [Vdot / c.g, gdot * V / c.g, qdot * c.Iyy / (c.m * c.g * c.cbar)]
 
-    z, info, ier, msg = fsolve(residual, guess, full_output=True, xtol=1e-13)
-    if ier != 1 or max(abs(r) for r in residual(z)) > 1e-9:
-        raise RuntimeError(f"trim at V = {V} ft/s, h = {h} ft did not converge: {msg}")
+    z = [float(v) for v in guess]
+    msg = "no convergence in 50 Newton steps"
+    try:
+        for _ in range(50):
+            r = residual(z)
+            J = [[0.0] * 3 for _ in range(3)]
+            for j in range(3):
+                d = 1e-7 * max(1.0, abs(z[j]))
+                zp, zm = list(z), list(z)
+                zp[j] += d
+                zm[j] -= d
+                rp, rm = residual(zp), residual(zm)
+                for i in range(3):
+                    J[i][j] = (rp[i] - rm[i]) / (2.0 * d)
+            dz = _solve3(J, [-v for v in r])
+            z = [a + b for a, b in zip(z, dz)]
+            if all(abs(b) <= 1e-15 * max(1.0, abs(a)) for a, b in zip(z, dz)):
+                msg = ""
+                break
+    except (ArithmeticError, ValueError) as e:
+        msg = f"{type(e).__name__}: {e}"
+    if not all(math.isfinite(v) for v in z) or max(abs(v) for v in residual(z)) > 1e-9:
+        raise RuntimeError(f"trim at V = {V} ft/s, h = {h} ft did not converge: {msg or 'residual too large'}")
     return float(z[0]), float(z[1]), float(z[2])
+
+
+def _solve3(A, b):
+    """x with A x = b for a 3x3 A (Gaussian elimination with partial pivoting)."""
+    M = [list(row) + [v] for row, v in zip(A, b)]
+    for k in range(3):
+        p = max(range(k, 3), key=lambda i: abs(M[i][k]))
+        if M[p][k] == 0.0:
+            raise ZeroDivisionError("singular trim Jacobian")
+        M[k], M[p] = M[p], M[k]
+        for i in range(k + 1, 3):
+            f = M[i][k] / M[k][k]
+            for j in range(k, 4):
+                M[i][j] -= f * M[k][j]
+    x = [0.0] * 3
+    for i in (2, 1, 0):
+        x[i] = (M[i][3] - sum(M[i][j] * x[j] for j in range(i + 1, 3))) / M[i][i]
+    return x
