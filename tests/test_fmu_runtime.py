@@ -309,3 +309,70 @@ def test_numpy_expm_matches_series():
     e = math.exp(a * t)
     ref = np.array([[e, t * e, t * t / 2 * e], [0, e, t * e], [0, 0, e]])
     assert np.allclose(prefilter.expm(J), ref, rtol=1e-15, atol=1e-16)
+
+
+# ---- 4. FMI argument checks ------------------------------------------------------------------
+def _slave(fmu_dir, name, tmp_path, messages, stop=None):
+    import ctypes
+
+    from fmpy import extract, read_model_description
+    from fmpy.fmi1 import calloc, free
+    from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                           fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+
+    path = fmu_dir / f"{name}.fmu"
+    md = read_model_description(path)
+    s = FMU2Slave(guid=md.guid, unzipDirectory=extract(path, unzipdir=tmp_path / name),
+                  modelIdentifier=name, instanceName="x")
+    cb = fmi2CallbackFunctions()
+    cb.logger = fmi2CallbackLoggerTYPE(lambda env, inst, status, cat, msg: messages.append((status, msg.decode())))
+    cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+    cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+    s._callbacks = cb           # keep the ctypes callbacks alive with the slave
+    s.instantiate(callbacks=cb, loggingOn=True)
+    if stop is None:
+        s.setupExperiment(startTime=0.0)
+    else:
+        s.setupExperiment(startTime=0.0, stopTime=stop)
+    s.enterInitializationMode()
+    s.exitInitializationMode()
+    return s, {v.name: v.valueReference for v in md.modelVariables}
+
+
+def _status(s, t, h):
+    """fmi2DoStep's status (0 = fmi2OK, 2 = fmi2Discard, 3 = fmi2Error)."""
+    from fmpy.fmi1 import FMICallException
+
+    try:
+        s.doStep(t, h)
+    except FMICallException as e:
+        return e.status
+    return 0
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_do_step_checks_times(fmu_dir, tmp_path, name):
+    """doStep from a time that is not the FMU's current time, or ending after the stop time of
+    setupExperiment, is refused (fmi2Discard, never fatal) with a message naming both times; the FMU
+    stays usable, and a restored FMU state restores its time."""
+    log = []
+    s, vr = _slave(fmu_dir, name, tmp_path, log, stop=0.05)
+    try:
+        assert _status(s, 0.0, 0.01) == 0
+        assert _status(s, 0.02, 0.01) == 2                          # skips [0.01, 0.02]
+        assert "currentCommunicationPoint = 0.02 s" in log[-1][1] and "current time 0.01 s" in log[-1][1]
+        assert log[-1][0] == 3                                      # logged as fmi2Error
+        assert _status(s, 0.0, 0.01) == 2                           # goes back
+        assert _status(s, 0.01, 0.01) == 0                          # still usable
+        state = s.getFMUstate()                                     # at t = 0.02
+        assert _status(s, 0.02 + 1e-13, 0.01) == 0                  # times within TIME_RTOL are accepted
+        assert _status(s, 0.03, 0.03) == 2                          # ends at 0.06 > stop 0.05
+        assert "ends at 0.06 s" in log[-1][1] and "stop time 0.05 s" in log[-1][1]
+        s.setFMUstate(state)
+        assert _status(s, 0.03, 0.01) == 2                          # the FMU is back at 0.02
+        assert _status(s, 0.02, 0.01) == 0
+        assert _status(s, 0.03, 0.02) == 0                          # ends exactly at the stop time
+        s.freeFMUstate(state)
+        s.terminate()
+    finally:
+        s.freeInstance()

@@ -81,6 +81,15 @@ def _copy(value):
     return value if type(value) in _IMMUTABLE else copy.deepcopy(value)
 
 
+#: Relative tolerance (absolute below 1 s) for times passed by the importer, as the Reference FMUs'
+#: ``isClose``: libcosim, for one, passes times computed from integer nanoseconds.
+TIME_RTOL = 1e-9
+
+
+def time_close(a: float, b: float) -> bool:
+    return abs(a - b) <= TIME_RTOL * max(1.0, abs(a), abs(b))
+
+
 POSITIVE = Bound(0.0, None, lo_strict=True)
 NONNEGATIVE = Bound(0.0, None)
 
@@ -116,6 +125,7 @@ class CoSimSlave(Fmi2Slave):
         self._stepped = False
         self._eval_problem: Optional[str] = None
         self.time = 0.0
+        self._stop_time: Optional[float] = None
         self._vr_by_name: Dict[str, int] = {}
         # fast paths (see _plain_real): Real variables with pythonfmu's default getter/setter
         self._plain: Dict[int, str] = {}
@@ -208,8 +218,9 @@ class CoSimSlave(Fmi2Slave):
         self._dirty = True
         self._refresh()
 
-    def setup_experiment(self, start_time, stop_time, tolerance):
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
         self.time = float(start_time)
+        self._stop_time = None if stop_time is None else float(stop_time)
 
     def set_real(self, vrs, values):
         plain = self._plain
@@ -318,6 +329,13 @@ class CoSimSlave(Fmi2Slave):
             return self._refuse(f"communication step size = {step_size}: expected a finite value > 0")
         if not math.isfinite(current_time):
             return self._refuse(f"currentCommunicationPoint = {current_time}: expected a finite value")
+        if not time_close(current_time, self.time):
+            return self._refuse(f"currentCommunicationPoint = {current_time!r} s: expected the FMU's current "
+                                f"time {self.time!r} s")
+        end = current_time + step_size
+        if self._stop_time is not None and end > self._stop_time and not time_close(end, self._stop_time):
+            return self._refuse(f"step from t = {current_time!r} s with h = {step_size!r} s ends at {end!r} s, "
+                                f"after the stop time {self._stop_time!r} s given in setupExperiment")
         self._refresh()
         if self._eval_problem:
             return self._refuse(self._eval_problem)
