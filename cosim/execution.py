@@ -30,6 +30,7 @@ import numpy as np
 
 from cosim.algorithm import Algorithm, Link, Rollback, Scheme, count_steps, decimation, rollback_levels
 from cosim.errors import CosimError
+from cosim.ranges import check_ranges
 from cosim.recorder import CsvRecorder, MemoryRecorder, Observer
 from cosim.structure import (DEFAULT_SSD, Experiment, ParameterBinding, System, binding_from_text,
                              load_system, validate, variables, with_overrides)
@@ -369,6 +370,7 @@ class Execution:
         steps.update(dict(fmu_steps or {}))
         self.system = with_overrides(sysobj, extra, steps, exp)
         validate(self.system, self.descriptions)
+        check_ranges(self.system, self.descriptions)  # min/max of the model descriptions
 
         names = self.system.names()
         self.h = exp.step

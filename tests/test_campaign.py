@@ -98,7 +98,8 @@ def test_typed_cases_checks_names_and_types(fmu_dir):
 # ---- runs --------------------------------------------------------------------------------------
 def _cases(fmu_dir):
     cases = C.make_cases(samples=3, seed=11, spread=0.2, fixed={"gndsc.design": 2})
-    cases.append({"run": 3, "set": {"plant.dt_max": -1.0}})  # the plant refuses: a failed run
+    # inside the declared min/max (the master checks those first) but impossible: the plant refuses
+    cases.append({"run": 3, "set": {"plant.delta_e_min": 0.6}})
     cases.append({"run": 4, "set": {"plant.dCL": float("nan")}})
     return C.typed_cases(cases, fmu_dir, STOP, 0.01)
 
@@ -116,7 +117,7 @@ def test_serial_rows(serial_rows):
         assert 0 < r["e_h_final"] < 100 and 0 < r["e_V_final"] < 10 and r["delta_e_peak"] > 0 and r["Phi_peak"] > 0
         assert r["e_h_max_settled"] >= r["e_h_final"]
         assert list(r)[:4] == ["run", "status", "attempts", "gndsc.design"]
-    for r, text in ((rows[3], "dt_max = -1.0"), (rows[4], "dCL = nan")):
+    for r, text in ((rows[3], "delta_e_min = 0.6"), (rows[4], "dCL = nan")):
         assert r["status"] == "failed" and not r["bounded"] and r["failure"] == "fmu discard"
         assert text in r["reason"] and r["reason"].startswith("plant (HfvPlant.fmu): fmi2DoStep")
         assert r["t_end"] == 0.0 and math.isnan(r["e_h_final"])

@@ -163,11 +163,13 @@ def test_non_finite_exit_1_keeps_rows(capsys, mocks, tmp_path):
 
 
 def test_fmu_error_from_a_bad_parameter_exit_1(capsys, fmu_dir, tmp_path):
-    rc, _, err = run_cli(capsys, "run", "--fmus", str(fmu_dir), "--stop", "0.1", "--set", "pid.T_f=-1",
-                         "--out", str(tmp_path / "x.csv"))
+    # each value inside its declared min/max (the master checks those before running: exit 2), the
+    # pair impossible (r_i1 < r_i2 is the FMU's own check, at the first doStep)
+    rc, _, err = run_cli(capsys, "run", "--fmus", str(fmu_dir), "--stop", "0.1", "--set", "gndsc.r_i1=0.95",
+                         "--set", "gndsc.r_i2=0.9", "--out", str(tmp_path / "x.csv"))
     assert rc == 1
     line = one_line_error(err)
-    assert "pid (VelocityPid.fmu)" in line and "at t = 0 s returned discard" in line and "T_f" in line
+    assert "gndsc (GndscController.fmu)" in line and "at t = 0 s returned discard" in line and "r_i1" in line
 
 
 def test_subprocess_no_traceback_for_user_mistakes(tmp_path):

@@ -376,3 +376,55 @@ def test_do_step_checks_times(fmu_dir, tmp_path, name):
         s.terminate()
     finally:
         s.freeInstance()
+
+
+# ---- 5. valid ranges -------------------------------------------------------------------------
+def test_model_descriptions_declare_ranges(fmu_dir):
+    """Parameters with a range declare min/max (inclusive, FMI's meaning; '> 0' as the smallest
+    positive normal double), and every start value lies inside."""
+    from fmpy import read_model_description
+
+    mds = {n: {v.name: v for v in read_model_description(fmu_dir / f"{n}.fmu").modelVariables} for n in NAMES}
+    design = mds["GndscController"]["design"]
+    assert (design.type, int(design.min), int(design.max)) == ("Integer", 1, 2)
+    assert float(mds["HfvPlant"]["dt_max"].min) == sys.float_info.min and mds["HfvPlant"]["dt_max"].max is None
+    assert float(mds["HfvPlant"]["dCL"].min) == -1.0 + 2.0 ** -53      # > -1
+    assert float(mds["VelocityPid"]["Kp"].min) == 0.0                  # >= 0
+    assert mds["HfvPlant"]["h0"].min is None                           # no range
+    for n, variables in mds.items():
+        ranged = [v for v in variables.values() if v.min is not None or v.max is not None]
+        assert ranged, n
+        for v in ranged:
+            assert v.causality == "parameter", (n, v.name)
+            x = float(v.start)
+            assert (v.min is None or float(v.min) <= x) and (v.max is None or x <= float(v.max)), (n, v.name)
+
+
+def test_set_outside_range_fails_before_running(fmu_dir, tmp_path):
+    """--set gndsc.design=7 stops at once: exit 2, one line naming the variable and the range,
+    nothing run, no summary."""
+    r = subprocess.run([sys.executable, "-m", "cosim.cli", "run", "--fmus", str(fmu_dir), "--set", "gndsc.design=7",
+                        "--out", str(tmp_path / "r.csv"), "--quiet"], capture_output=True, text=True,
+                       timeout=120, env=_env(), cwd=tmp_path)
+    assert r.returncode == 2, r.stdout + r.stderr
+    assert r.stdout == ""
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "gndsc.design = 7" in lines[0] and "[1.0, 2.0]" in lines[0], r.stderr
+    assert not (tmp_path / "r.csv").exists()
+
+
+def test_ssp_parameter_outside_range(fmu_dir):
+    """A parameter value in the system description is checked the same way (here plant.dt_max = 0,
+    declared > 0), and a value on the bound passes the check."""
+    import dataclasses
+
+    import cosim
+    from cosim.structure import ParameterBinding, load_system
+
+    system, tmp = load_system(None)
+    bad = dataclasses.replace(system, parameters=list(system.parameters) + [ParameterBinding("plant", "dt_max", 0.0)])
+    with pytest.raises(cosim.CosimError, match=r"plant\.dt_max = 0\.0: outside the range \(0, inf\)"):
+        cosim.Execution(bad, fmu_dir=fmu_dir)
+    ok = dataclasses.replace(system, parameters=list(system.parameters) + [ParameterBinding("gndsc", "design", 2,
+                                                                                             "Integer")])
+    cosim.Execution(ok, fmu_dir=fmu_dir)

@@ -1,12 +1,15 @@
 """FMI plumbing shared by the three FMUs.
 
 Each FMU class derives from :class:`CoSimSlave` and only maps variables onto its core maths. This
-module supplies what pythonfmu 0.7 leaves out (see ../shared/FMI_NOTES.md):
+module supplies what pythonfmu 0.7 leaves out:
 
-* units, explicit variability/initial and a standard ``generationDateAndTime`` in the XML;
+* units, explicit variability/initial, ``min``/``max`` of every bounded parameter and a standard
+  ``generationDateAndTime`` in the XML;
 * ``ModelStructure/Outputs`` with truthful ``dependencies`` and ``InitialUnknowns``;
 * get/set/serialize FMU state covering hidden internal state (arrays are copied, not referenced);
-* input and parameter checks that end in fmi2Discard with a logged message, never fmi2Fatal.
+* input and parameter checks, and the checks of doStep's times (the communication point is the
+  FMU's current time, the step ends by the stop time of setupExperiment), that end in fmi2Discard
+  with a logged message, never fmi2Fatal.
 
 pythonfmu ignores the return value of every callback but ``do_step``, and turns any exception into
 fmi2Fatal. So a bad value is logged (status error) when it arrives, and the next ``doStep`` refuses
@@ -18,6 +21,7 @@ import copy
 import datetime
 import math
 import operator
+import sys
 import uuid
 from dataclasses import dataclass
 from typing import Any, Callable, Dict, Iterable, List, Optional, Sequence, Tuple
@@ -64,6 +68,24 @@ class Bound:
         if self.hi is not None and (value > self.hi or (self.hi_strict and value == self.hi)):
             return False
         return True
+
+    def limits(self, integer: bool = False) -> Tuple[Optional[str], Optional[str]]:
+        """``min``/``max`` attributes for the model description (inclusive, as FMI's): a strict bound
+        becomes the next representable value inside, e.g. ``> 0`` gives the smallest positive
+        normal double, ``> -1`` gives -0.9999999999999999."""
+        out = []
+        for end, strict, toward in ((self.lo, self.lo_strict, math.inf), (self.hi, self.hi_strict, -math.inf)):
+            if end is None:
+                out.append(None)
+            elif integer:
+                out.append(str(int(end) + (0 if not strict else (1 if toward > 0 else -1))))
+            else:
+                v = float(end)
+                if strict:
+                    v = sys.float_info.min if (v == 0.0 and toward > 0) else (
+                        -sys.float_info.min if v == 0.0 else math.nextafter(v, toward))
+                out.append(repr(v))
+        return out[0], out[1]
 
     def text(self) -> str:
         left = "-inf" if self.lo is None else repr(self.lo)
@@ -462,6 +484,21 @@ class CoSimSlave(Fmi2Slave):
             unit = self._units.get(sv.get("name"))
             if unit is not None:
                 sv.find("Real").set("unit", unit)
+            bound = self._bounds.get(sv.get("name"))
+            if bound is not None:
+                child = sv.find("Real") if sv.find("Real") is not None else sv.find("Integer")
+                lo, hi = bound.limits(integer=child.tag == "Integer")
+                # FMI 2.0 order of the attributes: declaredType, quantity, unit, ..., min, max, ..., start
+                attrs = dict(child.attrib)
+                start = attrs.pop("start", None)
+                child.attrib.clear()
+                child.attrib.update(attrs)
+                if lo is not None:
+                    child.set("min", lo)
+                if hi is not None:
+                    child.set("max", hi)
+                if start is not None:
+                    child.set("start", start)
 
         structure = root.find("ModelStructure")
         for child in list(structure):
