@@ -23,7 +23,8 @@ if locals() is not globals():
     # globals and a fresh locals dict (hence the test), and then calls Py_DECREF on the dict that
     # PyModule_GetDict returned: a borrowed reference, dropped once per instance. Without this
     # matching Py_INCREF the dict is freed while still in use (exit aborts with "corrupted
-    # double-linked list"). A Python-level reference would not do: it is released at exit.
+    # double-linked list"). A Python-level reference would not do: it is released at exit. (Should a
+    # later pythonfmu drop that Py_DECREF, this only keeps the dict alive: a leak, not a crash.)
     import ctypes
 
     ctypes.pythonapi.Py_IncRef(ctypes.py_object(globals()))
