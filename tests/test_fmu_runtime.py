@@ -44,6 +44,12 @@ def _many(jobs):
 # ---- 1. no crash at exit ------------------------------------------------------------------------
 _FMPY_LIFE = """
 import sys
+import gc
+def exact_refcount(model):
+    # pythonfmu's entry module dict: its reference count equals the references held to it
+    gc.collect()
+    n, held = sys.getrefcount(sys.modules[model].__dict__) - 1, len(gc.get_referrers(sys.modules[model].__dict__))
+    assert n == held, f"{model}: refcount {n}, references held {held}"
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 fmu = sys.argv[1]
@@ -61,14 +67,16 @@ for k in range(2):
         s.doStep(currentCommunicationPoint=n * 0.01, communicationStepSize=0.01)
     s.terminate()
     s.freeInstance()
+exact_refcount(md.coSimulation.modelIdentifier)
 print("DONE", flush=True)
 """
 
 
 @pytest.mark.slow
 def test_no_crash_at_exit_fmpy(fmu_dir):
-    """20 fresh processes per FMU: load with fmpy, instantiate twice, step, terminate, free, exit 0.
-    (Before the compensation in fmus/common/entry_template.py about a third of them aborted.)"""
+    """20 fresh processes per FMU: load with fmpy, instantiate twice, step, terminate, free, exit 0,
+    and the reference count of pythonfmu's entry module dict is exact. (Before the compensation in
+    fmus/common/entry_template.py about a third of them aborted.)"""
     jobs = [(_FMPY_LIFE, [fmu_dir / f"{n}.fmu"]) for n in NAMES for _ in range(20)]
     bad = [(j[1][0].name, r.returncode, (r.stdout + r.stderr)[-300:]) for j, r in zip(jobs, _many(jobs))
            if r.returncode != 0 or "DONE" not in r.stdout or ABORT.search(r.stderr)]
@@ -76,7 +84,13 @@ def test_no_crash_at_exit_fmpy(fmu_dir):
 
 
 _LIBCOSIM_LIFE = """
-import sys
+import os, sys
+import gc
+def exact_refcount(model):
+    # pythonfmu's entry module dict: its reference count equals the references held to it
+    gc.collect()
+    n, held = sys.getrefcount(sys.modules[model].__dict__) - 1, len(gc.get_referrers(sys.modules[model].__dict__))
+    assert n == held, f"{model}: refcount {n}, references held {held}"
 from libcosimpy.CosimExecution import CosimExecution
 from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
 from libcosimpy.CosimSlave import CosimLocalSlave
@@ -86,6 +100,8 @@ for k in range(2):
     for path in sys.argv[1:]:
         assert ex.add_local_slave(CosimLocalSlave(fmu_path=path, instance_name=f"i{k}_{len(path)}_{path[-12:]}")) >= 0
 assert ex.simulate_until(500_000_000)
+for path in sys.argv[1:]:
+    exact_refcount(os.path.basename(path)[:-4])
 del ex
 print("DONE", flush=True)
 """
@@ -93,7 +109,9 @@ print("DONE", flush=True)
 
 @pytest.mark.slow
 def test_no_crash_at_exit_libcosim(fmu_dir):
-    """20 fresh processes, each running two instances of every FMU in libcosim for 0.5 s, exit 0."""
+    """20 fresh processes, each running two instances of every FMU in libcosim for 0.5 s: the entry
+    modules' reference counts are exact, and the process exits 0. (libcosim did not abort at exit
+    with the unfixed FMUs, but their counts were short by one per instance.)"""
     pytest.importorskip("libcosimpy")
     args = [fmu_dir / f"{n}.fmu" for n in NAMES]
     results = _many([(_LIBCOSIM_LIFE, args)] * 20)
