@@ -7,8 +7,8 @@ to be sure of what runs:
 * a fresh interpreter with only fmpy and no path to the repository (``_fresh``): the FMU can only run
   what it ships;
 * a tampered copy of ``HfvPlant.fmu`` (g doubled in the bundled ``model.py``): whatever process runs
-  it must show the tampered numbers. In the test process this needs per-build FMU isolation (each FMU
-  importing only its own bundle), hence the strict xfail until that lands.
+  it must show the tampered numbers, also in the test process: each FMU imports only its own bundle,
+  under a name unique to its build.
 
 The comparisons are against the source maths (``fmus.hfv_plant.model``, ``cosim.inprocess``), so they
 compare the shipped FMU with the source, not the source with itself.
@@ -158,11 +158,9 @@ def test_bundled_model_py_is_what_a_fresh_process_runs(fmu_dir, tmp_path):
     assert abs(tampered[-1, 3] - shipped[-1, 3]) > 1e-3
 
 
-@pytest.mark.xfail(strict=True, reason="needs per-build FMU isolation: in the test process the FMU's "
-                   "'import fmus' resolves to the already imported source package")
 def test_tampered_fmu_in_the_test_process(fmu_dir, tmp_path):
     """The tampered copy run by fmpy in this process (where ``fmus`` is imported) must give the
-    tampered numbers; today it gives the source's."""
+    tampered numbers, not the source's."""
     import fmus  # noqa: F401  (the situation of every test: the source package is imported)
     from fmpy import simulate_fmu
     path = _tampered_copy(fmu_dir, tmp_path)

@@ -1,12 +1,15 @@
 """FMI plumbing shared by the three FMUs.
 
 Each FMU class derives from :class:`CoSimSlave` and only maps variables onto its core maths. This
-module supplies what pythonfmu 0.7 leaves out (see ../shared/FMI_NOTES.md):
+module supplies what pythonfmu 0.7 leaves out:
 
-* units, explicit variability/initial and a standard ``generationDateAndTime`` in the XML;
+* units, explicit variability/initial, ``min``/``max`` of every bounded parameter and a standard
+  ``generationDateAndTime`` in the XML;
 * ``ModelStructure/Outputs`` with truthful ``dependencies`` and ``InitialUnknowns``;
 * get/set/serialize FMU state covering hidden internal state (arrays are copied, not referenced);
-* input and parameter checks that end in fmi2Discard with a logged message, never fmi2Fatal.
+* input and parameter checks, and the checks of doStep's times (the communication point is the
+  FMU's current time, the step ends by the stop time of setupExperiment), that end in fmi2Discard
+  with a logged message, never fmi2Fatal.
 
 pythonfmu ignores the return value of every callback but ``do_step``, and turns any exception into
 fmi2Fatal. So a bad value is logged (status error) when it arrives, and the next ``doStep`` refuses
@@ -18,12 +21,16 @@ import copy
 import datetime
 import math
 import operator
+import sys
+import uuid
 from dataclasses import dataclass
 from typing import Any, Callable, Dict, Iterable, List, Optional, Sequence, Tuple
 
 import numpy as np
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real
 from pythonfmu.enums import Fmi2Status
+
+from .. import BUILD_GUID
 
 # Units used by the FMUs, as FMI 2.0 UnitDefinitions: name -> SI base-unit exponents and factor.
 UNITS: Dict[str, Dict[str, float]] = {
@@ -62,6 +69,24 @@ class Bound:
             return False
         return True
 
+    def limits(self, integer: bool = False) -> Tuple[Optional[str], Optional[str]]:
+        """``min``/``max`` attributes for the model description (inclusive, as FMI's): a strict bound
+        becomes the next representable value inside, e.g. ``> 0`` gives the smallest positive
+        normal double, ``> -1`` gives -0.9999999999999999."""
+        out = []
+        for end, strict, toward in ((self.lo, self.lo_strict, math.inf), (self.hi, self.hi_strict, -math.inf)):
+            if end is None:
+                out.append(None)
+            elif integer:
+                out.append(str(int(end) + (0 if not strict else (1 if toward > 0 else -1))))
+            else:
+                v = float(end)
+                if strict:
+                    v = sys.float_info.min if (v == 0.0 and toward > 0) else (
+                        -sys.float_info.min if v == 0.0 else math.nextafter(v, toward))
+                out.append(repr(v))
+        return out[0], out[1]
+
     def text(self) -> str:
         left = "-inf" if self.lo is None else repr(self.lo)
         right = "inf" if self.hi is None else repr(self.hi)
@@ -76,6 +101,15 @@ _IMMUTABLE = (float, int, bool, str, type(None))
 def _copy(value):
     """copy.deepcopy, without the call for the immutable scalars that hidden states mostly are."""
     return value if type(value) in _IMMUTABLE else copy.deepcopy(value)
+
+
+#: Relative tolerance (absolute below 1 s) for times passed by the importer, as the Reference FMUs'
+#: ``isClose``: libcosim, for one, passes times computed from integer nanoseconds.
+TIME_RTOL = 1e-9
+
+
+def time_close(a: float, b: float) -> bool:
+    return abs(a - b) <= TIME_RTOL * max(1.0, abs(a), abs(b))
 
 
 POSITIVE = Bound(0.0, None, lo_strict=True)
@@ -100,6 +134,8 @@ class CoSimSlave(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        if BUILD_GUID is not None:  # a bundled copy: the guid its unique package name comes from
+            self.guid = uuid.UUID(BUILD_GUID)
         self._units: Dict[str, str] = {}
         self._bounds: Dict[str, Bound] = {}
         self._deps: Dict[str, List[str]] = {}
@@ -111,6 +147,7 @@ class CoSimSlave(Fmi2Slave):
         self._stepped = False
         self._eval_problem: Optional[str] = None
         self.time = 0.0
+        self._stop_time: Optional[float] = None
         self._vr_by_name: Dict[str, int] = {}
         # fast paths (see _plain_real): Real variables with pythonfmu's default getter/setter
         self._plain: Dict[int, str] = {}
@@ -203,8 +240,9 @@ class CoSimSlave(Fmi2Slave):
         self._dirty = True
         self._refresh()
 
-    def setup_experiment(self, start_time, stop_time, tolerance):
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
         self.time = float(start_time)
+        self._stop_time = None if stop_time is None else float(stop_time)
 
     def set_real(self, vrs, values):
         plain = self._plain
@@ -313,6 +351,13 @@ class CoSimSlave(Fmi2Slave):
             return self._refuse(f"communication step size = {step_size}: expected a finite value > 0")
         if not math.isfinite(current_time):
             return self._refuse(f"currentCommunicationPoint = {current_time}: expected a finite value")
+        if not time_close(current_time, self.time):
+            return self._refuse(f"currentCommunicationPoint = {current_time!r} s: expected the FMU's current "
+                                f"time {self.time!r} s")
+        end = current_time + step_size
+        if self._stop_time is not None and end > self._stop_time and not time_close(end, self._stop_time):
+            return self._refuse(f"step from t = {current_time!r} s with h = {step_size!r} s ends at {end!r} s, "
+                                f"after the stop time {self._stop_time!r} s given in setupExperiment")
         self._refresh()
         if self._eval_problem:
             return self._refuse(self._eval_problem)
@@ -439,6 +484,21 @@ class CoSimSlave(Fmi2Slave):
             unit = self._units.get(sv.get("name"))
             if unit is not None:
                 sv.find("Real").set("unit", unit)
+            bound = self._bounds.get(sv.get("name"))
+            if bound is not None:
+                child = sv.find("Real") if sv.find("Real") is not None else sv.find("Integer")
+                lo, hi = bound.limits(integer=child.tag == "Integer")
+                # FMI 2.0 order of the attributes: declaredType, quantity, unit, ..., min, max, ..., start
+                attrs = dict(child.attrib)
+                start = attrs.pop("start", None)
+                child.attrib.clear()
+                child.attrib.update(attrs)
+                if lo is not None:
+                    child.set("min", lo)
+                if hi is not None:
+                    child.set("max", hi)
+                if start is not None:
+                    child.set("start", start)
 
         structure = root.find("ModelStructure")
         for child in list(structure):
