@@ -122,7 +122,7 @@ def _tampered_copy(fmu_dir, tmp_path):
         hits = 0
         for item in zin.infolist():
             data = zin.read(item.filename)
-            if item.filename.endswith("fmus/hfv_plant/model.py"):
+            if item.filename.endswith("/hfv_plant/model.py"):
                 text, k = re.subn(r"g: float = 32\.174", f"g: float = {G_TAMPERED!r}", data.decode())
                 hits += k
                 data = text.encode()

@@ -6,13 +6,16 @@ that module for the life of the process (``findClass`` in ``PySlaveInstance.cpp`
 build of the same model loaded into the process gets this module's class. So the class holds no
 model code. Called with pythonfmu's ``instance_name``, ``resources`` and ``logger`` keywords, it loads
 the implementation bundled in that instance's own ``resources`` folder, as the package named in
-``resources/hfv_cosim_entry.json`` (unique to the build), and returns an instance of it.
+``resources/hfv_cosim_entry.json`` (unique to the build; an edited copy of a build loaded beside the
+original gets that name suffixed with a hash of its files), and returns an instance of it.
 """
 import importlib
 import importlib.util
 import json
 import os
 import sys
+import threading
+import zlib
 
 from pythonfmu import Fmi2Slave
 
@@ -30,13 +33,33 @@ if locals() is not globals():
     ctypes.pythonapi.Py_IncRef(ctypes.py_object(globals()))
 
 
+def _content_hash(root):
+    """CRC-32 and length of the bundle's Python files (relative paths and bytes), in a fixed order.
+    (zlib, not hashlib: hashlib loads OpenSSL, whose exit handlers abort under pythonfmu 0.7.0.)"""
+    crc, size = 0, 0
+    for folder, dirs, files in os.walk(root):
+        dirs.sort()
+        for name in sorted(files):
+            if name.endswith(".py"):
+                path = os.path.join(folder, name)
+                with open(path, "rb") as f:
+                    data = os.path.relpath(path, root).encode() + b"\0" + f.read()
+                crc, size = zlib.crc32(data, crc), size + len(data)
+    return f"{crc:08x}{size:x}"
+
+
 def load_implementation(resources):
     """The FMU class bundled in ``resources``, imported under the build's unique package name."""
     with open(os.path.join(resources, ENTRY_FILE), encoding="utf-8") as f:
         entry = json.load(f)
     package = entry["package"]
+    root = os.path.join(resources, package)
+    loaded = sys.modules.get(package)
+    if loaded is not None and os.path.dirname(os.path.realpath(loaded.__file__)) != os.path.realpath(root):
+        # the same build loaded before from another folder: reuse it only if the files are the same
+        if _content_hash(os.path.dirname(loaded.__file__)) != _content_hash(root):
+            package = f"{package}_{_content_hash(root)}"
     if package not in sys.modules:
-        root = os.path.join(resources, package)
         spec = importlib.util.spec_from_file_location(
             package, os.path.join(root, "__init__.py"), submodule_search_locations=[root])
         module = importlib.util.module_from_spec(spec)
@@ -50,9 +73,37 @@ def load_implementation(resources):
     return getattr(module, entry["class"])
 
 
+def release_py_state(resources, model):
+    """Drop pythonfmu 0.7.0's interpreter keeper (a static ``std::shared_ptr<PyState>`` of the FMU's
+    binary) now, when the host started Python itself.
+
+    At process exit the binary destroys that shared_ptr twice: once as a C++ static, then again in
+    its ``__attribute__((destructor))`` ``finalizePythonInterpreter`` (``pyState = nullptr`` on the
+    destroyed object), which writes into freed memory: "corrupted double-linked list" aborts. Calling
+    the exported ``finalizePythonInterpreter`` here leaves the pointer empty, so both exit paths find
+    nothing to release. Only when the interpreter's main thread is the process's main thread: then
+    the keeper's worker thread has already ended (it starts Python only if nobody else did) and
+    destroying it just joins that thread. Where pythonfmu started Python itself (a C host), its
+    worker holds the interpreter until exit and is left alone."""
+    if not sys.platform.startswith("linux") or threading.main_thread().native_id != os.getpid():
+        return
+    import ctypes
+
+    path = os.path.join(os.path.dirname(os.path.abspath(resources)), "binaries", "linux64", model + ".so")
+    try:
+        binary = ctypes.CDLL(path)  # already loaded by the host: the same handle
+        finalize = binary.finalizePythonInterpreter
+    except (OSError, AttributeError):
+        return
+    finalize.restype = None
+    finalize()
+
+
 class ENTRY_CLASS(Fmi2Slave):
     def __new__(cls, **kwargs):
-        return load_implementation(kwargs["resources"])(**kwargs)
+        instance = load_implementation(kwargs["resources"])(**kwargs)
+        release_py_state(kwargs["resources"], cls.__name__)
+        return instance
 
     def do_step(self, current_time, step_size):  # never called: __new__ returns the implementation
         return False
