@@ -10,7 +10,7 @@ nominal 100 s closed loop (indirect design, switching on, h_c = 87000 ft, V_c = 
 (a0) a minimal loop over the same FMUs loaded by fmpy, calling the C functions directly
      (preallocated ctypes buffers, one getReal/setReal per FMU and link group and step, dependency
      order, three columns recorded): what the FMI coupling alone costs, the master's own floor;
-(b)  the same maths called directly in process, without FMI (``cosim.inprocess.simulate``): the
+(b)  the same maths called directly in process, without FMI (``cosim.studies.inprocess.simulate``): the
      floor;
 (c)  libcosim (libcosimpy) on the same FMUs and step, connected directly, logging at WARNING.
 
@@ -181,7 +181,7 @@ def run_plain(fmu_dir: Path, H: float, stop: float) -> dict:
 
 # ---- (b) in process ------------------------------------------------------------------------------
 def run_inprocess(fmu_dir: Path, H: float, stop: float) -> dict:
-    from cosim.inprocess import simulate
+    from cosim.studies.inprocess import simulate
     s = simulate(H, stop)
     return {"time": s["time"], "h": s["h"], "V": s["V"], "delta_e": s["delta_e"]}
 

@@ -54,7 +54,7 @@ def _execution(args):
 
 def _cmd_run(args) -> int:
     from cosim.errors import CosimError
-    from cosim.summary import SummaryObserver
+    from cosim.studies.summary import SummaryObserver
 
     try:
         ex = _execution(args)
@@ -87,7 +87,7 @@ def _cmd_run(args) -> int:
         for line in summary.lines():
             print(line)
     if status == 0 and args.plots:
-        from cosim.plots import plot_csv
+        from cosim.studies.plots import plot_csv
 
         files = plot_csv(args.out, args.plots, title=design)
         print(f"figures: {', '.join(str(f) for f in files)}", file=sys.stderr)
@@ -180,10 +180,10 @@ def make_parser() -> argparse.ArgumentParser:
     _add_system_options(e, scheme=False)
     e.set_defaults(func=_cmd_export)
 
-    from cosim.sensitivity import add_subcommand as _add_sensitivity
+    from cosim.studies.sensitivity import add_subcommand as _add_sensitivity
     _add_sensitivity(sub)
 
-    from cosim.campaign import add_subcommand as _add_campaign
+    from cosim.studies.campaign import add_subcommand as _add_campaign
     _add_campaign(sub)
     return p
 

@@ -538,7 +538,7 @@ def command(args) -> int:
         return 2
     fmu_dir = args.fmus
     if fmu_dir is None:
-        from cosim.execution import default_fmu_dir, ensure_fmus
+        from cosim.build import default_fmu_dir, ensure_fmus
         from cosim.structure import load_system
         fmu_dir = default_fmu_dir(None)
         system, tmp = load_system(None)

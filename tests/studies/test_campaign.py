@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-from cosim import campaign as C
+from cosim.studies import campaign as C
 from cosim.cli import main
 from cosim.errors import CosimError
 

@@ -10,7 +10,7 @@ from cosim.cli import main
 from cosim.recorder import read_csv
 from mock_fmus.build import build_mocks, write_system
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="session")
@@ -198,7 +198,7 @@ def test_nominal_scenario_100s_with_figures(capsys, fmu_dir, tmp_path):
 
 def test_summary_reports_when_m_came_back_to_one():
     """The summary's switching times follow the paper's sense: the time from which m stays at 1."""
-    from cosim.summary import SummaryObserver
+    from cosim.studies.summary import SummaryObserver
 
     obs = SummaryObserver()
     obs.start(["gndsc.m1", "gndsc.m3"])

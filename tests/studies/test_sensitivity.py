@@ -15,7 +15,7 @@ import math
 import numpy as np
 import pytest
 
-from cosim import sensitivity as S
+from cosim.studies import sensitivity as S
 
 STOP = 5.0
 GRID = 0.04  # a multiple of every step used here (1, 2, 4, 5, 8, 10 ms)

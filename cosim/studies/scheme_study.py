@@ -1,4 +1,4 @@
-"""Which base steps hold under each scheme: ``python -m cosim.scheme_study [STOP] [FMU_DIR]``.
+"""Which base steps hold under each scheme: ``python -m cosim.studies.scheme_study [STOP] [FMU_DIR]``.
 
 Runs the closed loop (both designs; schemes dependency, gauss-seidel, jacobi; H = 2, 5, 10, 20 ms)
 and prints one JSON line per run: peak |delta_e| (all, after 10 s), total variation of delta_e over

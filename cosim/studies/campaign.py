@@ -755,7 +755,7 @@ def command(args) -> int:
         fmu_dir = Path(args.fmus) if args.fmus else None
         if fmu_dir is None:
             from cosim.build import DEFAULT_OUT
-            from cosim.execution import ensure_fmus
+            from cosim.build import ensure_fmus
             from cosim.structure import load_system
 
             fmu_dir = Path(DEFAULT_OUT)

@@ -1,0 +1,208 @@
+"""The FMU adapter: one fmpy ``FMU2Slave`` seen through the :class:`cosim.algorithm.Slave`
+interface, the FMI logger shared by all instances, and the model-description reader."""
+from __future__ import annotations
+
+import ctypes
+import zipfile
+from collections import deque
+from pathlib import Path
+from typing import Dict, List, Optional, Sequence, Tuple
+
+import numpy as np
+
+from cosim.errors import CosimError
+from cosim.structure import ParameterBinding, variables
+
+STATUS = ["ok", "warning", "discard", "error", "fatal", "pending"]
+
+
+# ---- FMU adapter -------------------------------------------------------------------------------
+class _Logger:
+    """One FMI logger callback for all instances; keeps the last messages of each instance."""
+
+    def __init__(self):
+        from fmpy.fmi1 import calloc, free
+        from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                               fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+        from fmpy.logging import addLoggerProxy
+
+        self.messages: Dict[str, deque] = {}
+        self.callbacks = fmi2CallbackFunctions()
+        self.callbacks.logger = fmi2CallbackLoggerTYPE(self._log)
+        self.callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        self.callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        addLoggerProxy(ctypes.byref(self.callbacks))
+
+    def _log(self, env, instance, status, category, message):
+        if status >= 1:  # warning and worse
+            name = instance.decode("utf-8", "replace") if instance else "?"
+            self.messages.setdefault(name, deque(maxlen=5)).append(
+                (STATUS[status] if 0 <= status < len(STATUS) else str(status),
+                 message.decode("utf-8", "replace") if message else ""))
+
+    def last(self, instance: str) -> str:
+        q = self.messages.get(instance)
+        return q[-1][1] if q else ""
+
+
+class FmuSlave:
+    """One FMU instance seen through the :class:`cosim.algorithm.Slave` interface."""
+
+    def __init__(self, name: str, path: Path, md, unzipdir: str, outputs: Sequence[str],
+                 inputs: Sequence[str], logger: _Logger):
+        from fmpy.fmi2 import FMU2Slave
+
+        self.name = name
+        self.path = Path(path)
+        self.md = md
+        self.logger = logger
+        self.model = md.modelName
+        vinfo = variables(md)
+        self.output_names = list(outputs)
+        self.input_names = list(inputs)
+        self._out_vr = [vinfo[n].valueReference for n in outputs]
+        self._in_vr = [vinfo[n].valueReference for n in inputs]
+        pos = {n: k for k, n in enumerate(inputs)}
+        deps_by_name = {o.variable.name: o.dependencies for o in md.outputs}
+        self.deps: List[Optional[Tuple[int, ...]]] = []
+        for n in outputs:
+            d = deps_by_name.get(n)
+            self.deps.append(None if d is None else tuple(pos[v.name] for v in d if v.name in pos))
+        self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipdir,
+                             modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+        # the C functions fmpy wraps, called directly (status checked here: > fmi2Warning fails)
+        fns = self.fmu._functions
+        self._c_get, self._c_set, self._c_step = fns["fmi2GetReal"], fns["fmi2SetReal"], fns["fmi2DoStep"]
+        self._get_bufs: Dict[Tuple[int, ...], tuple] = {}
+        self._set_bufs: Dict[Tuple[int, ...], tuple] = {}
+        self.component = None
+        self.time = None
+
+    def _fail(self, what: str, e, t: Optional[float]) -> CosimError:
+        """The error of a failed FMI call; ``e`` is fmpy's exception or the returned status."""
+        code = e if isinstance(e, int) else getattr(e, "status", None)
+        status = STATUS[code] if isinstance(code, int) and 0 <= code < 6 else "error"
+        msg = self.logger.last(self.name)
+        when = f" at t = {t:.10g} s" if t is not None else ""
+        return CosimError(f"{self.name} ({self.path.name}): {what}{when} returned {status}"
+                          + (f": {msg}" if msg else ""), instance=self.name, time=t, status=status)
+
+    def instantiate(self):
+        try:
+            self.fmu.instantiate(callbacks=self.logger.callbacks, loggingOn=True)
+        except Exception as e:
+            raise CosimError(f"{self.name} ({self.path.name}): instantiation failed: {e}"
+                             + (f": {self.logger.last(self.name)}" if self.logger.last(self.name) else ""),
+                             instance=self.name) from None
+        self.component = self.fmu.component
+
+    def call(self, what: str, fn, *args, t=None):
+        from fmpy.fmi1 import FMICallException
+        try:
+            return fn(*args)
+        except FMICallException as e:
+            raise self._fail(what, e, t) from None
+
+    def set_start(self, binding: ParameterBinding):
+        vr = [variables(self.md)[binding.variable].valueReference]
+        fn = {"Real": self.fmu.setReal, "Integer": self.fmu.setInteger,
+              "Boolean": self.fmu.setBoolean, "String": self.fmu.setString}[binding.type]
+        self.call(f"setting {binding.variable} = {binding.value!r}", fn, vr, [binding.value])
+
+    def bind_get(self, idx, out: Optional[np.ndarray] = None):
+        """A callable reading outputs ``idx`` (one fmi2GetReal) and returning them as a numpy array.
+
+        ``out`` (a contiguous float64 array of ``len(idx)``): read straight into its memory (the
+        caller keeps it alive); else into a buffer of this binding. Call after instantiation.
+        """
+        n = len(idx)
+        vr = (ctypes.c_uint * n)(*[self._out_vr[k] for k in idx])
+        if out is None:
+            buf = (ctypes.c_double * n)()
+            view = np.frombuffer(buf, dtype=np.float64)
+        else:
+            assert out.dtype == np.float64 and out.flags.c_contiguous and len(out) == n
+            buf = (ctypes.c_double * n).from_address(out.ctypes.data)
+            view = out
+        c_get, comp, fail = self._c_get, self.component, self._fail
+
+        def read():
+            st = c_get(comp, vr, n, buf)
+            if st > 1:
+                raise fail("fmi2GetReal", st, self.time) from None
+            return view
+        return read
+
+    def bind_set(self, idx):
+        """(write, values): ``write()`` sets inputs ``idx`` (one fmi2SetReal) from the float64
+        array ``values`` the caller fills first. Call after instantiation."""
+        n = len(idx)
+        vr = (ctypes.c_uint * n)(*[self._in_vr[k] for k in idx])
+        buf = (ctypes.c_double * n)()
+        c_set, comp, fail = self._c_set, self.component, self._fail
+
+        def write():
+            st = c_set(comp, vr, n, buf)
+            if st > 1:
+                raise fail("fmi2SetReal", st, self.time) from None
+        return write, np.frombuffer(buf, dtype=np.float64)
+
+    def get(self, idx):
+        b = self._get_bufs.get(idx)
+        if b is None:
+            b = self._get_bufs[idx] = self.bind_get(idx)
+        return b()
+
+    def set(self, idx, values):
+        b = self._set_bufs.get(idx)
+        if b is None:
+            b = self._set_bufs[idx] = self.bind_set(idx)
+        b[1][:] = values
+        b[0]()
+
+    def do_step(self, t, h):
+        st = self._c_step(self.component, t, h, 1)
+        if st > 1:
+            raise self._fail(f"fmi2DoStep (h = {h:.10g} s)", st, t) from None
+        self.time = t + h
+
+    # ---- FMU state (rollback) --------------------------------------------------------------------
+    def get_state(self):
+        return self.call("fmi2GetFMUstate", self.fmu.getFMUstate, t=self.time), self.time
+
+    def set_state(self, saved):
+        self.call("fmi2SetFMUstate", self.fmu.setFMUstate, saved[0], t=saved[1])
+        self.time = saved[1]
+
+    def free_state(self, saved):
+        self.call("fmi2FreeFMUstate", self.fmu.freeFMUstate, saved[0], t=self.time)
+
+    def close(self):
+        if self.component is not None:
+            try:
+                self.fmu.terminate()
+            except Exception:
+                pass
+            try:
+                self.fmu.freeInstance()
+            except Exception:
+                pass
+            self.component = None
+
+
+def _read_md(path: Path, instance: str):
+    from fmpy import read_model_description
+
+    if not path.is_file():
+        raise CosimError(f"{instance}: FMU file {path} not found")
+    try:
+        md = read_model_description(str(path), validate=False)
+    except zipfile.BadZipFile:
+        raise CosimError(f"{instance}: FMU file {path} is corrupt (not a zip archive)") from None
+    except Exception as e:
+        raise CosimError(f"{instance}: FMU file {path} is corrupt ({str(e).splitlines()[0] if str(e) else type(e).__name__})") from None
+    if md.coSimulation is None:
+        raise CosimError(f"{instance}: FMU {path} does not support co-simulation")
+    if md.fmiVersion != "2.0":
+        raise CosimError(f"{instance}: FMU {path} is FMI {md.fmiVersion}; this master runs FMI 2.0")
+    return md

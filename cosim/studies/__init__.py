@@ -1,0 +1,1 @@
+"""HFV studies built on the engine: sensitivity, campaigns, the global claim, scheme study, summary, plots."""
