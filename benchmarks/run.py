@@ -32,7 +32,6 @@ import argparse
 import ctypes
 import gc
 import json
-import math
 import os
 import platform
 import resource

@@ -14,17 +14,14 @@ in-memory recorder, summary).
 """
 from __future__ import annotations
 
-import ctypes
 import fnmatch
 import math
 import shutil
 import sys
 import time as _time
-import zipfile
-from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Dict, Iterable, List, Mapping, Optional, Sequence, Tuple
+from typing import Dict, Iterable, List, Mapping, Optional, Sequence
 
 import numpy as np
 
@@ -33,8 +30,8 @@ from cosim.build import default_fmu_dir, ensure_fmus
 from cosim.errors import CosimError
 from cosim.fmu import FmuSlave, _Logger, _read_md
 from cosim.recorder import CsvRecorder, MemoryRecorder, Observer
-from cosim.structure import (DEFAULT_SSD, Experiment, ParameterBinding, System, binding_from_text,
-                             load_system, validate, variables, with_overrides)
+from cosim.structure import (Experiment, ParameterBinding, System, binding_from_text,
+                             load_system, validate, with_overrides)
 
 DEFAULT_STEP = 0.01
 

@@ -10,7 +10,6 @@ step-size hint) that libcosim reads.
 """
 from __future__ import annotations
 
-import shutil
 import tempfile
 import zipfile
 from dataclasses import dataclass, field, replace

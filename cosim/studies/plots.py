@@ -5,7 +5,7 @@ Each figure is drawn from the columns it needs; one whose columns were not recor
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Callable, Dict, List, Sequence, Tuple
+from typing import Dict, List, Sequence, Tuple
 
 import numpy as np
 

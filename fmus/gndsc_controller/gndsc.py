@@ -20,13 +20,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, fields
-from typing import Callable, Dict, Optional, Tuple
+from typing import Callable, Optional, Tuple
 
 import numpy as np
 
 from fmus.common import prefilter
 from fmus.gndsc_controller.rbf import RbfGrid
-from fmus.gndsc_controller.switching import normalize, smooth_switch
+from fmus.gndsc_controller.switching import smooth_switch
 from fmus.hfv_plant.model import PlantParams
 
 INDIRECT, DIRECT = 1, 2

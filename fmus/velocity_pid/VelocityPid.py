@@ -3,7 +3,7 @@ import fmus.common  # noqa: F401  (first: checks the run-time requirements with 
 import numpy as np
 
 from fmus.common.prefilter import step as prefilter_step
-from fmus.common.slave import Bound, CoSimSlave, POSITIVE, NONNEGATIVE
+from fmus.common.slave import CoSimSlave, POSITIVE, NONNEGATIVE
 from fmus.velocity_pid.pid import PidGains, PidState, advance, output
 
 

@@ -168,7 +168,7 @@ def test_decimated_slave_is_read_and_set_only_at_its_points():
     integ = Integrator("integ", log=log)
     clock = Clock("clock")
     algo = Algorithm([clock, integ], [Link(0, 0, 1, 0)], [1, 3], Scheme.DEPENDENCY)
-    rows = drive(algo, N, h)
+    drive(algo, N, h)
     # the integrator holds the clock value sampled at its points 0 and 3: x = 1 + 0*0.3 + 0.3*0.3
     assert integ.steps == [(0.0, 3 * h), (3 * h, 3 * h)]
     assert integ.x == pytest.approx(1.0 + 0.3 * 0.3, rel=1e-14)

@@ -1,7 +1,6 @@
 """The fmpy execution on small mock FMUs with known answers, and every error a user can make."""
 import math
 import zipfile
-from pathlib import Path
 
 import numpy as np
 import pytest

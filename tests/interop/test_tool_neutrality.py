@@ -51,7 +51,6 @@ from __future__ import annotations
 
 import logging
 import math
-import os
 import re
 import subprocess
 import sys

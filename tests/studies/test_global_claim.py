@@ -15,7 +15,7 @@ import math
 import numpy as np
 import pytest
 
-from cosim.studies.global_claim import CASES, WINDOWS, case, reentry_time, run_case, xbar_max
+from cosim.studies.global_claim import CASES, case, reentry_time, run_case, xbar_max
 from fmus.gndsc_controller.gndsc import Gndsc, GndscParams, Measurement
 
 STOP = 25.0

@@ -11,7 +11,6 @@ one claim of Section VI; tolerances are stated in docs/results.md. Claims and re
 * "the NN weights ... converge to some constant", "the NN weights adaption and the estimation of the
   robust item ... are bounded" (Figs. 5, 8); the projection keeps Wg_hat in its window (16).
 """
-import math
 
 import numpy as np
 import pytest
