@@ -1,6 +1,6 @@
 """The global claim of Xu, Yang, Pan (TNNLS 2015) tested on initial states outside the NN windows.
 
-Issue #5, part 2. The paper claims (abstract, Remarks 1 and 3) that the switching between the NN
+The paper claims (abstract, Remarks 1 and 3) that the switching between the NN
 terms and the robust terms makes the neural DSC *global*: a state that starts outside the NN
 approximation domain is pulled back into it by the robust terms, and then the NNs take over. This
 module runs a documented set of initial states through the FMUs and the master (``cosim.run``),
@@ -12,7 +12,7 @@ semiglobal neural DSC) and switching on with the plant's actuator limits, and re
 * **holds**: bounded, the windows are re-entered and the final altitude error is below
   :data:`EH_TOL` ft;
 * **t_re** (time to re-enter the windows): the first time after which ``|xbar_i| <= 1`` for
-  gamma, theta and q at every later sample, ``xbar = (2x - (lo + hi))/(hi - lo)`` (MODEL.md, gap 2);
+  gamma, theta and q at every later sample, ``xbar = (2x - (lo + hi))/(hi - lo)`` (docs/model.md, gap 2);
   ``inf`` when the states are outside at the last sample. It is measured on the states, not on
   m1, m3, so it means the same with switching off (m = 1);
 * **e_h(T)**, **e_V(T)**: final tracking errors ``h - h_r`` and ``V_r - V``;

@@ -1,7 +1,7 @@
 """FMI plumbing shared by the three FMUs.
 
 Each FMU class derives from :class:`CoSimSlave` and only maps variables onto its core maths. This
-module supplies what pythonfmu 0.7 leaves out (see ../shared/FMI_NOTES.md):
+module supplies what pythonfmu 0.7 leaves out:
 
 * units, explicit variability/initial and a standard ``generationDateAndTime`` in the XML;
 * ``ModelStructure/Outputs`` with truthful ``dependencies`` and ``InitialUnknowns``;

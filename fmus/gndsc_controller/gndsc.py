@@ -13,7 +13,7 @@ filters (26), (32) by their exact zero-order-hold solutions, the integral of the
 the adaptation laws by one explicit Euler step, the projection (16) by clipping to its bounds.
 
 The controller uses only its measurements (V, h, gamma, theta, q) and nominal constants of the
-model (MODEL.md, gap 5): the density law, S, cbar, m, Iyy and the nominal coefficients that enter
+model (docs/model.md, gap 5): the density law, S, cbar, m, Iyy and the nominal coefficients that enter
 theta_g1, theta_g3, the projection bounds of Wg1, Wg3 and the bounds f_iU.
 """
 from __future__ import annotations
@@ -93,10 +93,10 @@ class GndscParams:
     dir_N3_x2: int = 7
     dir_N3_x3: int = 3
     dir_N3_xdot3d: int = 3
-    # RBF basis (13): widths in grid spacings of the normalized inputs (MODEL.md, gap 3)
+    # RBF basis (13): widths in grid spacings of the normalized inputs (docs/model.md, gap 3)
     rbf_width: float = 1.0
     rbf_prefactor: bool = False     # the 1/(sqrt(2 pi) sigma) factor of (13): off, see README
-    # robust bounds f_iU (MODEL.md, gap 4): nominal magnitudes times a margin
+    # robust bounds f_iU (docs/model.md, gap 4): nominal magnitudes times a margin
     fU_margin: float = 1.5
     Phi_bound: float = 1.0          # largest fuel equivalence ratio assumed in the thrust bound
 

@@ -1,7 +1,7 @@
 """Gaussian RBF network of Section III-A, eq. (13), on a tensor grid over normalized inputs.
 
 Centres are evenly spaced in [-1, 1] along each input (Section VI: "evenly spaced in the
-normalization region"). The widths are not given in the paper (MODEL.md, gap 3): sigma_d is the
+normalization region"). The widths are not given in the paper (docs/model.md, gap 3): sigma_d is the
 grid spacing along input d (1 for a single node), and the prefactor 1/(sqrt(2 pi) sigma) of (13)
 uses the geometric mean of the sigma_d. The Gaussian is separable, so the basis vector is the outer
 product of one 1-D factor per input (cheap even for 7x7x3x3 = 441 nodes).

@@ -1,4 +1,4 @@
-"""Smooth switching of Definition 2, eqs. (17)-(18), as read in ../shared/MODEL.md (gap 1).
+"""Smooth switching of Definition 2, eqs. (17)-(18), as read in docs/model.md (gap 1).
 
     B(x) = 1                                                   |x| <= r1
          = exp(-(x^2 - r1^2)^b / (spread * (r2^2 - x^2)^b))     r1 < |x| < r2

@@ -1,6 +1,6 @@
 """Rigid longitudinal HFV plant: the curve-fit model printed by Xu, Yang and Pan (TNNLS 2015).
 
-Plain maths, no FMI. Equations (1)-(5) of the paper, as fixed in ``shared/MODEL.md``
+Plain maths, no FMI. Equations (1)-(5) of the paper, as fixed in ``docs/model.md``
 (flat earth, thrust line through the centre of gravity for the force equations, ``T sin(alpha)``
 kept in the flight-path equation)::
 
@@ -80,7 +80,7 @@ class PlantCoeffs(NamedTuple):
 
 @dataclass(frozen=True)
 class PlantParams:
-    """Constants of the rigid HFV model (MODEL.md table) and relative model perturbations.
+    """Constants of the rigid HFV model (docs/model.md table) and relative model perturbations.
 
     Parameters
     ----------
@@ -404,7 +404,7 @@ def trim(V: float = V_CRUISE, h: float = H_CRUISE, p: Params = NOMINAL,
     """Level-flight trim: ``gamma = q = 0`` and ``Vdot = gammadot = qdot = 0``.
 
     Solves the three equations for ``(alpha, delta_e, Phi)`` with :func:`scipy.optimize.fsolve`
-    from ``guess`` (the default is near the cruise trim of MODEL.md), using the full model,
+    from ``guess`` (the default is near the cruise trim of docs/model.md), using the full model,
     ``T sin(alpha)`` included.
 
     Parameters

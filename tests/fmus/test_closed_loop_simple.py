@@ -118,7 +118,7 @@ def test_states_finite_and_bounded(run):
     assert np.max(np.abs(alpha)) < 10 * DEG and np.max(np.abs(gamma)) < 2 * DEG
     # a divergence of the open-loop unstable short period (poles near +-1.7 1/s) would go far past this
     assert np.max(np.abs(q)) < 1.0
-    # The paper sets no actuator limits (MODEL.md gap 7): delta_e is only required finite; its peak is
+    # The paper sets no actuator limits (docs/model.md gap 7): delta_e is only required finite; its peak is
     # reported, not bounded here. Phi stays within the thrust fit's range assumed by f_3U (Phi_bound
     # 1) plus the velocity-step transient.
     assert np.max(np.abs(run["Phi"])) < 2.0

@@ -2,7 +2,7 @@
 and adaptation law of the indirect (Section IV) and direct (Section V) designs, robust-term
 directions, the third-order prefilter and the sampled state update.
 
-The laws are re-written here from the paper's printed equations (and the MODEL.md readings of
+The laws are re-written here from the paper's printed equations (and the docs/model.md readings of
 its gaps); only the RBF basis and the switching function B are taken from the package.
 """
 import dataclasses
@@ -20,7 +20,7 @@ from fmus.gndsc_controller.rbf import RbfGrid
 from fmus.gndsc_controller.switching import smooth_switch
 from fmus.hfv_plant.model import forces
 
-# MODEL.md table, written out again (not taken from the package)
+# docs/model.md table, written out again (not taken from the package)
 M, IYY, S, CBAR, ZT = 300.0, 5.0e5, 17.0, 17.0, 8.36
 RHO0, H0, HS, G = 6.7429e-5, 85000.0, 21358.8, 32.174
 CL0, CLA = -1.8714e-2, 4.6773
@@ -43,7 +43,7 @@ def qbar_of(V, h):
 
 
 def f1U_of(V, qbar, gamma, p):
-    """MODEL.md gap 4 as documented in gndsc.py: margin*(qbar S (|CL0| + |CLa||gamma|)/(m V) + g/V)."""
+    """docs/model.md gap 4 as documented in gndsc.py: margin*(qbar S (|CL0| + |CLa||gamma|)/(m V) + g/V)."""
     return p.fU_margin * (qbar * S * (abs(CL0) + abs(CLA) * abs(gamma)) / (M * V) + G / V)
 
 
@@ -175,7 +175,7 @@ def test_laws_match_printed_equations(design):
 
 
 def test_state_sizes_from_node_counts():
-    # 10 scalar states, then N1 and N3 weights (MODEL.md: 21 and 7x7x3; 7x3 and 7x7x3x3)
+    # 10 scalar states, then N1 and N3 weights (docs/model.md: 21 and 7x7x3; 7x3 and 7x7x3x3)
     assert Gndsc(GndscParams(design=INDIRECT)).size == 10 + 21 + 147
     assert Gndsc(GndscParams(design=DIRECT)).size == 10 + 21 + 441
 
@@ -233,7 +233,7 @@ def test_vartheta_adaptation_grows_from_zero_when_robust():
     c = Gndsc(p)
     y = Measurement(V=7850.0, h=86000.0, gamma=0.05, theta=0.3, q=0.5, h_cmd=86000.0)
     s = c.start(y)
-    assert s[8] == 0.0 and s[9] == 0.0  # vartheta(0) = 0 (MODEL.md)
+    assert s[8] == 0.0 and s[9] == 0.0  # vartheta(0) = 0 (docs/model.md)
     ev = c.evaluate(s, y)
     assert ev.m1 == 0.0
     # (65) at vartheta = 0: rho * chi1 tanh(chi1/w1) >= 0, > 0 for x1_tilde != 0

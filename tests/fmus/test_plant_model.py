@@ -1,4 +1,4 @@
-"""The plant maths (fmus/hfv_plant/model.py) against MODEL.md and analytic facts."""
+"""The plant maths (fmus/hfv_plant/model.py) against docs/model.md and analytic facts."""
 import dataclasses
 import math
 
@@ -18,7 +18,7 @@ def trim_point():
 
 
 def test_trim_matches_model_md(trim_point):
-    # MODEL.md: level-flight trim at V = 7850 ft/s, h = 86000 ft is
+    # docs/model.md: level-flight trim at V = 7850 ft/s, h = 86000 ft is
     # alpha = 3.712 deg, Phi = 0.1621, delta_e = 16.44 deg (tolerances: half the last printed digit).
     alpha, delta_e, Phi = trim_point
     assert alpha / DEG == pytest.approx(3.712, abs=5e-4)
@@ -174,7 +174,7 @@ def _jacobian(x, de, Phi):
 
 
 def test_short_period_is_open_loop_unstable(trim_point):
-    # MODEL.md: the short-period mode is open-loop unstable, real poles near +-1.7 1/s.
+    # docs/model.md: the short-period mode is open-loop unstable, real poles near +-1.7 1/s.
     alpha, delta_e, Phi = trim_point
     eig = np.linalg.eigvals(_jacobian((V0, H0, alpha, 0.0, 0.0), delta_e, Phi))
     unstable = eig[eig.real > 1e-6]

@@ -1,4 +1,4 @@
-"""Switching function B of (17)-(18) as read in MODEL.md (gap 1), the window map (gap 2), and the
+"""Switching function B of (17)-(18) as read in docs/model.md (gap 1), the window map (gap 2), and the
 Gaussian RBF grid of (13).
 
 Every expected value is an analytic fact or is recomputed here from the printed formula.
@@ -77,7 +77,7 @@ def test_switch_C1_at_r1_for_b2_but_not_b1():
 
 
 def test_switch_hand_value():
-    # MODEL.md: B(x) = exp(-(x^2 - r1^2)^b / (spread (r2^2 - x^2)^b)), x = 0.5, r1 = 0.1, r2 = 1, b = 2:
+    # docs/model.md: B(x) = exp(-(x^2 - r1^2)^b / (spread (r2^2 - x^2)^b)), x = 0.5, r1 = 0.1, r2 = 1, b = 2:
     # (0.25 - 0.01)^2 = 0.0576, (1 - 0.25)^2 = 0.5625, ratio 0.1024 -> exp(-0.1024).
     assert smooth_switch(0.5, 0.1, 1.0, 1.0, 2.0) == pytest.approx(math.exp(-0.1024), rel=1e-14)
     # spread = 2 halves the exponent.

@@ -26,7 +26,7 @@ Stepping: libcosim's fixed-step algorithm steps every simulator over [t, t+H], t
 outputs: a controller's output at t+H is computed from the plant output at t (one step of delay
 through the direct-feedthrough outputs gndsc.delta_e and pid.Phi). The master's ``jacobi`` scheme has
 the same semantics (same exchange, same order of FMI calls per FMU), and at H = 1 ms (the loop is
-stable with this delay only at small steps, see FMI_NOTES.md) the two agree to round-off amplified by
+stable with this delay only at small steps) the two agree to round-off amplified by
 the loop. What differs by design: libcosim keeps time in integer nanoseconds and hands the FMU
 ``to_double_duration(H, t) = double(t + H) - double(t)`` (libcosim ``time.hpp``). At H = 1 ms those
 step sizes are 0.001 only up to an ulp (first at k = 9: 9e6 ns -> 0.009000000000000001), while this

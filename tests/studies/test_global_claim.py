@@ -1,4 +1,4 @@
-"""Issue #5 part 2: the global claim on a quick subset of cosim.global_claim.CASES (FMUs + master, H = 10 ms).
+"""The global claim on a quick subset of cosim.studies.global_claim.CASES (FMUs + master, H = 10 ms).
 
 The paper claims (abstract; Remark 6) that the robust terms pull a state that starts outside the NN
 windows back into them, so all signals stay bounded from any initial state. What is asserted:

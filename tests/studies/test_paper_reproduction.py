@@ -1,4 +1,4 @@
-"""Issue #5 part 1: the claims of Section VI of Xu, Yang, Pan (TNNLS 2015), through the FMUs and the master.
+"""The claims of Section VI of Xu, Yang, Pan (TNNLS 2015), through the FMUs and the master.
 
 One 50 s run per design at H = 10 ms (the 100 s runs live in test_closed_loop_simple.py). Each test is
 one claim of Section VI; tolerances are stated in docs/results.md. Claims and references:

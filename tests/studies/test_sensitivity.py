@@ -80,7 +80,7 @@ def test_errors_shrink_monotonically(run):
 def test_zoh_order_is_one(run, scheme):
     """Observed order of the ZOH coupling error from the Richardson triple (1, 2, 4 ms) of each scheme.
 
-    Band asserted: 0.8 <= p <= 1.25 for h, V, gamma. Zero-order hold is first order (FMI_NOTES:
+    Band asserted: 0.8 <= p <= 1.25 for h, V, gamma. Zero-order hold is first order (measured
     1.0-1.1 on a mass-spring pair); measured here 0.96-1.00. The band leaves room for the
     next-order term at 4 ms, and excludes 0.5 or 2 (a wrong scheme or an exchange that is not a
     plain ZOH would show there). The elevator (an algebraic output of the sampled law, with the
