@@ -94,7 +94,7 @@ def decimation(base: float, steps: Dict[str, float], names: Sequence[str]) -> Li
         out.append(d)
     unknown = set(steps) - set(names)
     if unknown:
-        raise CosimError(f"step given for unknown instance(s) {', '.join(sorted(unknown))} "
+        raise CosimError(f"step given for unknown instance {', '.join(repr(u) for u in sorted(unknown))} "
                          f"(the system has {', '.join(names)})")
     return out
 
@@ -115,7 +115,9 @@ def count_steps(start: float, stop: float, h: float, what: str = "stop time") ->
 class Algorithm:
     """Fixed-step master algorithm over ``slaves`` coupled by ``links``.
 
-    ``values[i]`` holds the last values read from the outputs of slave ``i`` (numpy array).
+    ``flat`` holds the last values read from every output (slave by slave, in output order);
+    ``values[i]`` is the view of slave ``i``'s outputs in it, starting at ``offsets[i]``.
+    ``order`` (Gauss-Seidel) is a permutation of the slave positions (the run settings check it).
     """
 
     def __init__(self, slaves: Sequence[Slave], links: Sequence[Link], decimations: Sequence[int],
@@ -126,13 +128,11 @@ class Algorithm:
         self.scheme = Scheme(scheme)
         m = len(self.slaves)
         self.order = list(order) if order is not None else list(range(m))
-        if sorted(self.order) != list(range(m)):
-            raise CosimError(f"order {self.order}: expected each of the {m} instances exactly once")
         # one flat array of every output; values[i] is the view of slave i's outputs in it
         sizes = [len(s.output_names) for s in self.slaves]
-        self._off = [sum(sizes[:i]) for i in range(m)]
-        self._flat = np.zeros(sum(sizes))
-        self.values = [self._flat[o:o + k] for o, k in zip(self._off, sizes)]
+        self.offsets = [sum(sizes[:i]) for i in range(m)]
+        self.flat = np.zeros(sum(sizes))
+        self.values = [self.flat[o:o + k] for o, k in zip(self.offsets, sizes)]
         # connected inputs of each slave: input position -> (src slave, src output)
         self.sources: List[Dict[int, Tuple[int, int]]] = [dict() for _ in self.slaves]
         for ln in self.links:
@@ -288,8 +288,8 @@ class Algorithm:
         bind = getattr(slave, "bind_set", None)
         if bind is not None:
             write, buf = bind(op.idx)
-            src = np.array([self._off[s] + o for s, o in op.sources], dtype=np.intp)
-            flat = self._flat
+            src = np.array([self.offsets[s] + o for s, o in op.sources], dtype=np.intp)
+            flat = self.flat
 
             def put(t=None):
                 buf[:] = flat[src]
@@ -389,6 +389,31 @@ class Algorithm:
         return c
 
 
+# ---- steppers: how a run gets from one base point to the next ----------------------------------
+class Stepper(Protocol):
+    """Advances a run by one base step: from point ``n`` (its exchange done) to point ``n + 1``,
+    ending with the exchange there, so the values at ``n + 1`` are ready to record."""
+
+    def base_step(self, n: int) -> None: ...
+
+    def stats(self) -> Dict[str, object]: ...
+
+
+class FixedStep:
+    """The plain fixed-step stepper: the algorithm's step from ``n``, then its exchange at ``n + 1``."""
+
+    def __init__(self, algo: Algorithm, start: float, h: float, n_total: int):
+        self.algo, self.start, self.h, self.n_total = algo, start, h, n_total
+
+    def base_step(self, n: int) -> None:
+        algo, n1 = self.algo, n + 1
+        algo.step(n, self.n_total, self.start, self.h)
+        algo.exchange(n1, self.start + n1 * self.h, n1 == self.n_total)
+
+    def stats(self) -> Dict[str, object]:
+        return {}
+
+
 # ---- rollback: step-doubling error estimate with FMU-state rollback ----------------------------
 def rollback_levels(h: float, min_step: Optional[float], tol: float) -> int:
     """Number ``k`` of halvings allowed below the base step ``h`` (``min_step = h / 2**k``, k >= 1)."""
@@ -424,20 +449,16 @@ class Rollback:
     below ``tol`` the single step is kept (it is the state the slaves are in). Above, the states are
     restored and both halves are taken the same way (a rejection). A step of the minimum size is
     taken without an estimate (``strict``: an estimate above ``tol`` whose halves are minimum steps
-    is an error instead).
+    is an error instead). Every slave must step at the base step (decimation 1: the run settings
+    check it).
     """
 
-    def __init__(self, algo: "Algorithm", start: float, h: float, levels: int, tol: float,
+    def __init__(self, algo: Algorithm, start: float, h: float, levels: int, tol: float,
                  watch: Sequence[Tuple[int, int]], nominal: Sequence[float], strict: bool = False):
-        if any(d != 1 for d in algo.dec):
-            raise CosimError("rollback runs every instance at the base step: it cannot be combined with "
-                             "--fmu-step multi-rate steps")
         self.algo, self.start, self.h, self.levels, self.tol, self.strict = algo, start, h, levels, tol, strict
         self.units = 1 << levels  # base step in minimum steps
         self.hmin = h / self.units  # exact: a power-of-two scaling
-        self.watch_s = np.array([w[0] for w in watch], dtype=int)
-        self.watch_o = np.array([w[1] for w in watch], dtype=int)
-        self._watch_flat = np.array([algo._off[s] + o for s, o in watch], dtype=np.intp)
+        self._watch_flat = np.array([algo.offsets[s] + o for s, o in watch], dtype=np.intp)
         self.nominal = np.asarray(nominal, dtype=float)
         self.rejected = 0
         self.estimates = 0
@@ -445,7 +466,7 @@ class Rollback:
         self.base_estimates: List[float] = []
 
     def _outputs(self) -> np.ndarray:
-        return self.algo._flat[self._watch_flat]
+        return self.algo.flat[self._watch_flat]
 
     def _take(self, m: int, s: int) -> None:
         algo = self.algo
@@ -505,8 +526,10 @@ class Rollback:
         self.advance(m + half, half)
 
     def stats(self) -> Dict[str, object]:
+        """``{"rollback": {...}}``: tolerance, minimum step, rejections, estimates, the smallest step
+        taken, the steps kept by size and the estimate of each base step."""
         smallest = min(self.taken) if self.taken else self.units
-        return {"tol": self.tol, "min_step": self.hmin, "rejected": self.rejected, "estimates": self.estimates,
+        return {"rollback": {"tol": self.tol, "min_step": self.hmin, "rejected": self.rejected, "estimates": self.estimates,
                 "smallest_step": smallest * self.hmin,
                 "steps_by_size": {s * self.hmin: c for s, c in sorted(self.taken.items(), reverse=True)},
-                "base_estimates": np.array(self.base_estimates)}
+                "base_estimates": np.array(self.base_estimates)}}

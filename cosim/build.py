@@ -11,7 +11,7 @@ from typing import Optional
 
 import fmus
 from cosim.errors import CosimError
-from cosim.structure import DEFAULT_SSD, System
+from cosim.structure import DEFAULT_SSD, System, load_system
 
 FMU_SOURCES = {
     "HfvPlant": Path("hfv_plant") / "HfvPlant.py",
@@ -80,3 +80,11 @@ def ensure_fmus(system: System, fmu_dir: Optional[Path], check_stale: bool = Fal
     with tempfile.TemporaryDirectory(prefix=".build-", dir=fmu_dir) as tmp:
         for model, path in build_fmus(tmp, names=need).items():
             os.replace(path, fmu_dir / Path(path).name)
+
+
+def ensure_default_fmus() -> Path:
+    """The shipped system's FMUs in ``build/fmus``, built first when missing or older than ``fmus/``."""
+    system, _ = load_system(None)  # an .ssd: no folder to clean up
+    fmu_dir = Path(DEFAULT_OUT)
+    ensure_fmus(system, fmu_dir, check_stale=True)
+    return fmu_dir

@@ -1,4 +1,13 @@
-"""Command line: ``hfv-cosim build|run|export-ssp``.
+"""hfv-cosim: FMI 2.0 co-simulation of the global neural DSC of a hypersonic flight vehicle.
+
+Commands (``hfv-cosim COMMAND --help`` for each):
+
+  build         build HfvPlant.fmu, GndscController.fmu and VelocityPid.fmu (with documentation)
+  run           run the co-simulation (default: the paper's nominal scenario) and print a summary
+  export-ssp    write a self-contained .ssp (FMUs, connections, parameter values) for other FMI tools
+  describe      print the variable table of FMUs (name, causality, type, unit, start, ...)
+  sensitivity   step-size sensitivity: ladders of communication, controller and plant steps
+  campaign      Monte Carlo or grid campaign of runs (serial, local processes or dask)
 
 ``hfv-cosim run`` with no arguments runs the paper's nominal scenario (indirect design, 100 s,
 +1000 ft altitude and +400 ft/s velocity steps) and prints a short summary.
@@ -8,6 +17,8 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+
+from cosim.studies.scenario import DESIGNS
 
 
 def _cmd_build(args) -> int:
@@ -20,35 +31,39 @@ def _cmd_build(args) -> int:
 
 def _pair(text: str, what: str):
     from cosim.errors import CosimError
+    from cosim.settings import split_assignment
 
-    if "=" not in text:
-        raise CosimError(f"{what} {text}: expected INSTANCE=VALUE")
-    name, value = text.split("=", 1)
+    name, value = split_assignment(text, what)
     try:
         v = float(value)
     except ValueError:
         raise CosimError(f"{what} {text}: '{value}' is not a number") from None
-    return name.strip(), v
+    return name, v
+
+
+def _settings(args):
+    """The RunSettings of the parsed options (run and export-ssp)."""
+    from cosim.settings import RunSettings
+
+    sets = []
+    if args.design is not None:
+        sets.append(f"gndsc.design={DESIGNS[args.design]}")
+    if args.no_switching:
+        sets.append("gndsc.switching=false")
+    sets += args.set or []
+    order = getattr(args, "order", None)
+    return RunSettings.from_keywords(
+        step=args.step, fmu_steps=dict(_pair(x, "--fmu-step") for x in (args.fmu_step or [])),
+        scheme=getattr(args, "scheme", "dependency"), order=order.split(",") if order else None,
+        start=args.start, stop=args.stop, output_interval=getattr(args, "output_interval", None),
+        start_values=sets, record=getattr(args, "record", None), rollback_tol=getattr(args, "rollback_tol", None),
+        min_step=getattr(args, "min_step", None), rollback_strict=getattr(args, "rollback_strict", False))
 
 
 def _execution(args):
     from cosim.execution import Execution
 
-    sets = []
-    if args.design is not None:
-        sets.append(f"gndsc.design={1 if args.design == 'indirect' else 2}")
-    if args.no_switching:
-        sets.append("gndsc.switching=false")
-    sets += args.set or []
-    fmu_steps = dict(_pair(x, "--fmu-step") for x in (args.fmu_step or []))
-    scheme = getattr(args, "scheme", "dependency")
-    order = getattr(args, "order", None)
-    return Execution(args.system, fmu_dir=args.fmus, step=args.step, fmu_steps=fmu_steps, scheme=scheme,
-                     order=order.split(",") if order else None, start=args.start, stop=args.stop,
-                     output_interval=getattr(args, "output_interval", None), set=sets or None,
-                     record=getattr(args, "record", None), build="stale",
-                     rollback_tol=getattr(args, "rollback_tol", None), min_step=getattr(args, "min_step", None),
-                     rollback_strict=getattr(args, "rollback_strict", False))
+    return Execution(args.system, _settings(args), fmu_dir=args.fmus, build="stale")
 
 
 def _cmd_run(args) -> int:
@@ -66,38 +81,38 @@ def _cmd_run(args) -> int:
     print(f"hfv-cosim run: {design}, {ex.start:g} to {ex.stop:g} s, step {ex.h:g} s, scheme {ex.scheme.value}"
           + "".join(f", {n} every {d * ex.h:g} s" for n, d in zip(ex.system.names(), ex.decimations) if d > 1)
           + f" -> {args.out}", file=sys.stderr)
-    status = 0
     try:
         res = ex.run(out=args.out, observers=[summary], keep=False, progress=progress)
-        wall = res.stats.get("wall_s", math.nan)
-        rb = res.stats.get("rollback")
-        extra = "" if rb is None else (f"; rollback: {rb['rejected']} rejected of {rb['estimates']} estimates, "
-                                      f"smallest step {rb['smallest_step']:g} s")
-        print(f"done in {wall:.2f} s wall time ({res.stats['steps']} steps{extra})", file=sys.stderr)
-    except CosimError as e:
+    except CosimError as e:  # the error is the last line: no summary of the rows before it
         print(f"hfv-cosim run: error: {e} (rows up to the failure are in {args.out})", file=sys.stderr)
-        status = 1
+        return 1
     except KeyboardInterrupt:
         print(f"hfv-cosim run: interrupted (rows so far are in {args.out})", file=sys.stderr)
-        status = 130
+        return 130
     finally:
         ex.close()
+    wall = res.stats.get("wall_s", math.nan)
+    rb = res.stats.get("rollback")
+    extra = "" if rb is None else (f"; rollback: {rb['rejected']} rejected of {rb['estimates']} estimates, "
+                                  f"smallest step {rb['smallest_step']:g} s")
+    print(f"done in {wall:.2f} s wall time ({res.stats['steps']} steps{extra})", file=sys.stderr)
     if summary.last is not None:
         for line in summary.lines():
             print(line)
-    if status == 0 and args.plots:
+    if args.plots:
         from cosim.studies.plots import plot_csv
 
         files = plot_csv(args.out, args.plots, title=design)
         print(f"figures: {', '.join(str(f) for f in files)}", file=sys.stderr)
-    return status
+    return 0
 
 
 def _design_label(ex) -> str:
     p = {(b.component, b.variable): b.value for b in ex.system.parameters}
     if ("gndsc", "design") not in p and "gndsc" not in ex.system.names():
         return ex.system.name
-    design = {1: "indirect", 2: "direct"}.get(p.get(("gndsc", "design"), 1), str(p.get(("gndsc", "design"))))
+    code = p.get(("gndsc", "design"), DESIGNS["indirect"])
+    design = {v: k for k, v in DESIGNS.items()}.get(code, str(code))
     sw = p.get(("gndsc", "switching"), True)
     return f"{design} design{'' if sw else ', no switching'}"
 
@@ -152,7 +167,7 @@ def _add_system_options(p: argparse.ArgumentParser, scheme: bool = True) -> None
 def make_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="hfv-cosim", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = p.add_subparsers(dest="command", required=True)
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     b = sub.add_parser("build", help="build HfvPlant.fmu, GndscController.fmu and VelocityPid.fmu")
     b.add_argument("--out", default="build/fmus", help="output folder (default build/fmus)")
     b.set_defaults(func=_cmd_build)

@@ -1,4 +1,4 @@
-"""Execution: FMUs instantiated from a system structure, initialized, stepped and recorded.
+"""Execution: load a system, resolve the run settings against it, run it.
 
 :func:`run` is the library entry point::
 
@@ -6,34 +6,31 @@
     res = cosim.run(stop=10.0, step=0.01, set={"gndsc.design": 2})
     res["plant.h"], res.time
 
-It reads the system (default: the shipped ``SystemStructure.ssd``), checks it against the FMUs'
-model descriptions, instantiates one fmpy ``FMU2Slave`` per component, applies parameter and
-input start values, exchanges values in initialization mode until they are consistent, runs the
-chosen scheme on the base-step grid and hands each output point to the observers (CSV recorder,
-in-memory recorder, summary).
+:class:`Execution` does it in three stages: *load* the system (default: the shipped
+``SystemStructure.ssd``) and the FMUs' model descriptions; *resolve* the
+:class:`cosim.settings.RunSettings` against them (every check, once); *run*: instantiate one
+fmpy ``FMU2Slave`` per component (:mod:`cosim.fmu`), apply the start values, exchange values in
+initialization mode until they are consistent, step with the scheme's stepper on the base-step
+grid and hand each output point to the observers (CSV recorder, in-memory recorder, summary).
 """
 from __future__ import annotations
 
-import fnmatch
-import math
 import shutil
 import sys
 import time as _time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Dict, Iterable, List, Mapping, Optional, Sequence
+from typing import Dict, List, Mapping, Optional, Sequence
 
 import numpy as np
 
-from cosim.algorithm import Algorithm, Link, Rollback, Scheme, count_steps, decimation, rollback_levels
-from cosim.build import default_fmu_dir, ensure_fmus
+from cosim.algorithm import Algorithm, FixedStep, Rollback, Scheme, Stepper
+from cosim.build import FMU_SOURCES, default_fmu_dir, ensure_fmus
 from cosim.errors import CosimError
 from cosim.fmu import FmuSlave, _Logger, _read_md
 from cosim.recorder import CsvRecorder, MemoryRecorder, Observer
-from cosim.structure import (Experiment, ParameterBinding, System, binding_from_text,
-                             load_system, validate, with_overrides)
-
-DEFAULT_STEP = 0.01
+from cosim.settings import ResolvedRun, RunSettings
+from cosim.structure import System, load_system
 
 
 # ---- result ------------------------------------------------------------------------------------
@@ -61,151 +58,134 @@ class Result:
 
 
 # ---- execution ---------------------------------------------------------------------------------
-def _select(all_cols: Sequence[str], patterns: Optional[Iterable[str]]) -> List[str]:
-    if patterns is None:
-        return list(all_cols)
-    chosen: List[str] = []
-    for pat in patterns:
-        for p in [x.strip() for x in pat.split(",") if x.strip()]:
-            hits = [c for c in all_cols if fnmatch.fnmatchcase(c, p) or c.split(".")[0] == p]
-            if not hits:
-                raise CosimError(f"--record {p}: matches no output (outputs are INSTANCE.VAR, e.g. {all_cols[0]})")
-            chosen += [c for c in hits if c not in chosen]
-    return chosen
+def _missing_fmus(system: System, fmu_dir: Path) -> None:
+    """Refuse an FMU folder that lacks some of the system's FMU files, naming them all."""
+    missing = sorted({Path(c.source).name for c in system.components if not system.fmu_path(c, fmu_dir).is_file()})
+    if missing:
+        ours = all(Path(m).stem in FMU_SOURCES for m in missing)
+        raise CosimError(f"FMU folder {fmu_dir} lacks {', '.join(missing)}"
+                         + (f" (build them with `hfv-cosim build --out {fmu_dir}`)" if ours else ""))
 
 
 class Execution:
-    """A system ready to run: FMUs loaded and checked, settings validated (nothing runs yet)."""
+    """A system ready to run: loaded, settings resolved and checked (nothing runs yet).
 
-    def __init__(self, system: Optional[System | str | Path] = None, *, fmu_dir=None,
-                 step: Optional[float] = None, fmu_steps: Optional[Mapping[str, float]] = None,
-                 scheme: Scheme | str = Scheme.DEPENDENCY, order: Optional[Sequence[str]] = None,
-                 start: Optional[float] = None, stop: Optional[float] = None,
-                 output_interval: Optional[float] = None,
-                 set: Optional[Mapping[str, object] | Sequence[str]] = None,
-                 record: Optional[Sequence[str]] = None, build: bool | str = True,
-                 rollback_tol: Optional[float] = None, min_step: Optional[float] = None,
-                 rollback_strict: bool = False):
-        self._tmp = None
-        if isinstance(system, System):
-            sysobj, sys_path = system, None
-        else:
-            sys_path = system
-            sysobj, self._tmp = load_system(system)
-        if fmu_dir is None and not isinstance(system, System):
-            fmu_dir = default_fmu_dir(sys_path)
-            if build and fmu_dir is not None:
-                ensure_fmus(sysobj, fmu_dir, check_stale=(build == "stale"))
-        elif fmu_dir is not None and build:
-            fmu_dir = Path(fmu_dir)
-            if not any(fmu_dir.glob("*.fmu")):
-                ensure_fmus(sysobj, fmu_dir)
-        self.fmu_dir = Path(fmu_dir) if fmu_dir is not None else None
-        try:
-            self.scheme = Scheme(scheme)
-        except ValueError:
-            raise CosimError(f"scheme '{scheme}': expected one of {', '.join(s.value for s in Scheme)}") from None
+    Parameters
+    ----------
+    system : str, Path or System, optional
+        An ``.ssd`` or ``.ssp`` file, or a :class:`cosim.structure.System`; default the shipped
+        ``SystemStructure.ssd`` (plant, gndsc, pid).
+    settings : RunSettings, optional
+        What to run. Instead of it, the keywords of :meth:`RunSettings.from_keywords` may be given
+        (``step``, ``fmu_steps``, ``scheme``, ``order``, ``start``, ``stop``, ``output_interval``,
+        ``set`` or ``start_values``, ``record``, ``rollback_tol``, ``min_step``,
+        ``rollback_strict``), not both.
+    fmu_dir : str or Path, optional
+        Folder with the FMU files (each component's file of the same name). Default: the
+        sources relative to the system description; for the shipped system ``build/fmus``.
+    build : bool or "stale"
+        For the shipped system without ``fmu_dir``: build the project's FMUs into ``build/fmus``
+        when missing (True), also when older than the sources in ``fmus/`` ("stale", as
+        ``hfv-cosim run`` does), or never (False). A given ``fmu_dir`` is never built into: a
+        folder that lacks an FMU is an error naming the files and the build command.
 
-        self.paths = {c.name: sysobj.fmu_path(c, self.fmu_dir) for c in sysobj.components}
-        self.descriptions = {c.name: _read_md(self.paths[c.name], c.name) for c in sysobj.components}
+    Attributes
+    ----------
+    settings : RunSettings
+        The settings as given.
+    resolved : ResolvedRun
+        The settings resolved against the system; ``system``, ``scheme``, ``start``, ``stop``,
+        ``h``, ``n_steps``, ``decimations``, ``columns`` and ``all_columns`` read from it.
+    paths, descriptions : dict
+        FMU file and fmpy model description of each instance.
+    """
 
-        # start values: --set text ("inst.var=value") or a mapping {"inst.var": value}
-        extra: List[ParameterBinding] = []
-        if set:
-            items = set.items() if isinstance(set, Mapping) else [(a, None) for a in set]
-            for key, value in items:
-                text = key if value is None else f"{key}={_text(value)}"
-                extra.append(binding_from_text(sysobj, self.descriptions, text))
-        exp = sysobj.experiment
-        exp = Experiment(exp.start if start is None else float(start), exp.stop if stop is None else float(stop),
-                         exp.step if step is None else float(step))
-        if exp.step is None:
-            exp = Experiment(exp.start, exp.stop, DEFAULT_STEP)
-        if exp.stop is None:
-            raise CosimError("no stop time: give --stop (the system description has none)")
-        steps = {c.name: c.step for c in sysobj.components if c.step is not None}
-        steps.update(dict(fmu_steps or {}))
-        self.system = with_overrides(sysobj, extra, steps, exp)
-        validate(self.system, self.descriptions)
-
-        names = self.system.names()
-        self.h = exp.step
-        self.decimations = decimation(self.h, steps, names)
-        self.start, self.stop = exp.start, exp.stop
-        self.n_steps = count_steps(self.start, self.stop, self.h)
-        if output_interval is None:
-            self.rec_every = 1
-        else:
-            self.rec_every = decimation(self.h, {"output interval": float(output_interval)}, ["output interval"])[0]
-        if order is not None:
-            unknown = [o for o in order if o not in names]
-            if unknown or sorted(order) != sorted(names):
-                raise CosimError(f"order {','.join(order)}: expected each of {', '.join(names)} once")
-            self.order = [names.index(o) for o in order]
-        else:
-            self.order = None
-
-        # variables the master reads and sets
-        self.outputs = {n: [v.name for v in self.descriptions[n].modelVariables
-                            if v.causality == "output" and v.type == "Real"] for n in names}
-        self.inputs = {n: [] for n in names}
-        for c in self.system.connections:
-            if c.end_connector not in self.inputs[c.end_element]:
-                self.inputs[c.end_element].append(c.end_connector)
-        self.all_columns = [f"{n}.{o}" for n in names for o in self.outputs[n]]
-        self.columns = _select(self.all_columns, record)
-        self._slot = {col: k for k, col in enumerate(self.all_columns)}
-
-        # rollback (step-doubling estimate): uniform steps only
-        self.rollback_tol = rollback_tol
-        self.rollback_strict = bool(rollback_strict)
-        self.rollback_levels = None
-        if rollback_tol is None:
-            if min_step is not None:
-                raise CosimError("min step: only used with a rollback tolerance (--rollback-tol)")
-        else:
-            self.rollback_levels = rollback_levels(self.h, min_step, rollback_tol)
-            if any(d != 1 for d in self.decimations):
-                raise CosimError("rollback runs every instance at the base step: it cannot be combined "
-                                 "with --fmu-step multi-rate steps")
-            for n in names:
-                if not self.descriptions[n].coSimulation.canGetAndSetFMUstate:
-                    raise CosimError(f"{n}: FMU {self.paths[n].name} cannot get and set its state: no rollback")
-
-    def _links(self) -> List[Link]:
-        names = self.system.names()
-        return [Link(names.index(c.start_element), self.outputs[c.start_element].index(c.start_connector),
-                     names.index(c.end_element), self.inputs[c.end_element].index(c.end_connector))
-                for c in self.system.connections]
-
-    def _watch(self, slaves):
-        """Outputs of the rollback estimate: the connected outputs (all outputs when nothing is
-        connected) and their scales: the declared nominal value, else 1."""
-        links = self._links()
-        watch = sorted({(ln.src, ln.src_out) for ln in links}) or [
-            (i, o) for i, s in enumerate(slaves) for o in range(len(s.output_names))]
-        nominal = []
-        for i, o in watch:
-            name = slaves[i].output_names[o]
-            v = next(x for x in slaves[i].md.modelVariables if x.name == name)
+    def __init__(self, system: Optional[System | str | Path] = None, settings: Optional[RunSettings] = None, *,
+                 fmu_dir=None, build: bool | str = True, **keywords):
+        if "set" in keywords:
+            if "start_values" in keywords:
+                raise CosimError("give either set or start_values, not both")
+            keywords["start_values"] = keywords.pop("set")
+        if settings is None:
             try:
-                nom = abs(float(v.nominal)) if getattr(v, "nominal", None) is not None else 1.0
-            except (TypeError, ValueError):
-                nom = 1.0
-            nominal.append(nom if nom > 0 and math.isfinite(nom) else 1.0)
-        return watch, nominal
+                settings = RunSettings.from_keywords(**keywords)
+            except TypeError as e:
+                raise CosimError(f"unknown run setting: {e}") from None
+        elif keywords:
+            raise CosimError(f"give either settings=RunSettings(...) or keywords ({', '.join(keywords)}), not both")
+        self.settings = settings
+        self._tmp = None
+        # load: the system, the FMU files and their model descriptions
+        if isinstance(system, System):
+            sysobj = system
+        else:
+            sysobj, self._tmp = load_system(system)
+            if fmu_dir is None:
+                fmu_dir = default_fmu_dir(system)
+                if build and fmu_dir is not None:
+                    ensure_fmus(sysobj, fmu_dir, check_stale=(build == "stale"))
+        self.fmu_dir = Path(fmu_dir) if fmu_dir is not None else None
+        self.paths = {c.name: sysobj.fmu_path(c, self.fmu_dir) for c in sysobj.components}
+        self.descriptions = {}
+        for c in sysobj.components:
+            if self.fmu_dir is not None and not self.paths[c.name].is_file():
+                _missing_fmus(sysobj, self.fmu_dir)
+            self.descriptions[c.name] = _read_md(self.paths[c.name], c.name)
+        # resolve: every check of the settings against the system, once
+        self.resolved: ResolvedRun = settings.resolve(sysobj, self.descriptions)
+
+    system = property(lambda self: self.resolved.system, doc="The system with the settings applied.")
+    scheme = property(lambda self: self.resolved.scheme, doc="The exchange scheme.")
+    start = property(lambda self: self.resolved.start, doc="Start time [s].")
+    stop = property(lambda self: self.resolved.stop, doc="Stop time [s].")
+    h = property(lambda self: self.resolved.h, doc="Base communication step [s].")
+    n_steps = property(lambda self: self.resolved.n_steps, doc="Number of base steps.")
+    decimations = property(lambda self: list(self.resolved.decimations), doc="Step of each instance in base steps.")
+    columns = property(lambda self: self.resolved.columns, doc="Recorded columns.")
+    all_columns = property(lambda self: self.resolved.all_columns, doc="Every output column.")
+
+    def _stepper(self, algo: Algorithm) -> Stepper:
+        r = self.resolved
+        if r.rollback_levels is None:
+            return FixedStep(algo, r.start, r.h, r.n_steps)
+        return Rollback(algo, r.start, r.h, r.rollback_levels, r.rollback_tol, r.watch, r.nominal,
+                        strict=r.rollback_strict)
 
     def run(self, out: Optional[Path | str] = None, observers: Sequence[Observer] = (), keep: bool = True,
             progress: bool = False) -> Result:
-        """Run from start to stop; record to ``out`` (CSV) and/or memory (``keep``)."""
+        """Run from start to stop.
+
+        Parameters
+        ----------
+        out : str or Path, optional
+            CSV file written as the run goes.
+        observers : sequence of Observer
+            Extra observers (:class:`cosim.recorder.Observer`); one with ``wants_all = True`` sees
+            every output column, the others the recorded ones.
+        keep : bool
+            Keep the rows in memory for the result.
+        progress : bool
+            Show a progress bar on stderr.
+
+        Returns
+        -------
+        Result
+            The recorded rows (empty without ``keep``) and ``stats``: ``steps``, ``h``, ``scheme``,
+            ``decimations``, ``init_sweeps``, ``calls``, ``wall_s`` and with rollback ``rollback``.
+
+        Raises
+        ------
+        CosimError
+            When an FMU fails or returns a non-finite output; the rows up to then are in ``out``.
+        """
         from fmpy import extract
 
-        obs: List[Observer] = []
+        r = self.resolved
         csv = CsvRecorder(out) if out is not None else None
         mem = MemoryRecorder() if keep else None
-        obs = [o for o in (csv, mem) if o is not None] + list(observers)
+        obs: List[Observer] = [o for o in (csv, mem) if o is not None] + list(observers)
         logger = _Logger()
-        names = self.system.names()
+        names = r.system.names()
         slaves: List[FmuSlave] = []
         unzipped: Dict[Path, str] = {}
         t_wall = _time.perf_counter()
@@ -220,48 +200,45 @@ class Execution:
                     except Exception as e:
                         raise CosimError(f"{n}: FMU file {p} is corrupt ({e})") from None
                 try:
-                    slaves.append(FmuSlave(n, p, self.descriptions[n], unzipped[p], self.outputs[n],
-                                           self.inputs[n], logger))
+                    slaves.append(FmuSlave(n, p, self.descriptions[n], unzipped[p], r.outputs[n],
+                                           r.inputs[n], logger))
                 except Exception as e:
                     raise CosimError(f"{n}: FMU file {p} cannot be loaded ({e})", instance=n) from None
-            algo = Algorithm(slaves, self._links(), self.decimations, self.scheme, self.order)
+            algo = Algorithm(slaves, r.links, r.decimations, r.scheme, r.order)
             for s in slaves:
                 s.instantiate()
-            for p in self.system.parameters:
+            for p in r.system.parameters:
                 slaves[names.index(p.component)].set_start(p)
             for s in slaves:
-                s.call("fmi2SetupExperiment", s.fmu.setupExperiment, None, self.start, self.stop, t=self.start)
-                s.call("fmi2EnterInitializationMode", s.fmu.enterInitializationMode, t=self.start)
-                s.time = self.start
-            stats["init_sweeps"] = algo.initialize(self.start)
+                s.call("fmi2SetupExperiment", s.fmu.setupExperiment, None, r.start, r.stop, t=r.start)
+                s.call("fmi2EnterInitializationMode", s.fmu.enterInitializationMode, t=r.start)
+                s.time = r.start
+            stats["init_sweeps"] = algo.initialize(r.start)
             for s in slaves:
-                s.call("fmi2ExitInitializationMode", s.fmu.exitInitializationMode, t=self.start)
+                s.call("fmi2ExitInitializationMode", s.fmu.exitInitializationMode, t=r.start)
 
             full = [o for o in obs if getattr(o, "wants_all", False)]
             part = [o for o in obs if not getattr(o, "wants_all", False)]
             for o in part:
-                o.start(self.columns)
+                o.start(r.columns)
             for o in full:
-                o.start(self.all_columns)
-            sel = np.array([self._slot[c] for c in self.columns], dtype=int)
-            identity = len(sel) == len(self.all_columns) and bool(np.all(sel == np.arange(len(sel))))
-            N, h, t0, every = self.n_steps, self.h, self.start, self.rec_every
+                o.start(r.all_columns)
+            slot = {col: k for k, col in enumerate(r.all_columns)}
+            sel = np.array([slot[c] for c in r.columns], dtype=int)
+            identity = len(sel) == len(r.all_columns) and bool(np.all(sel == np.arange(len(sel))))
+            N, h, t0, every = r.n_steps, r.h, r.start, r.rec_every
             if progress:
                 from tqdm import tqdm
                 bar = tqdm(total=N, unit="step", file=sys.stderr, leave=False,
                            bar_format="{percentage:3.0f}%|{bar}| {desc} [{elapsed}<{remaining}]")
                 bar.set_description_str(f"t = {t0:g} s")
                 tick = max(1, N // 200)
-            flat = algo._flat  # every output, in all_columns order (algo.values are views of it)
-            rb = None
-            if self.rollback_levels is not None:
-                rb = Rollback(algo, t0, h, self.rollback_levels, float(self.rollback_tol),
-                              *self._watch(slaves), strict=self.rollback_strict)
-            exchange, step = algo.exchange, algo.step
+            flat = algo.flat  # every output, in all_columns order (algo.values are views of it)
+            stepper = self._stepper(algo)
+            base_step = stepper.base_step
+            algo.exchange(0, t0, N == 0)  # then each base step ends with the exchange at its end
             for n in range(N + 1):
                 t = t0 + n * h
-                if rb is None or n == 0:
-                    exchange(n, t, n == N)  # with rollback, each step ends with the exchange
                 if n % every == 0 or n == N:
                     # fresh arrays each point: an observer may keep the row it was handed
                     if part:
@@ -274,16 +251,12 @@ class Execution:
                             o.observe(t, everything)
                 if n == N:
                     break
-                if rb is None:
-                    step(n, N, t0, h)
-                else:
-                    rb.base_step(n)
+                base_step(n)
                 if bar is not None and (n + 1) % tick == 0:
                     bar.update(tick)
                     bar.set_description_str(f"t = {t0 + (n + 1) * h:.4g} s", refresh=False)
             stats["calls"] = dict(algo.calls)
-            if rb is not None:
-                stats["rollback"] = rb.stats()
+            stats.update(stepper.stats())
         finally:
             stats["wall_s"] = _time.perf_counter() - t_wall
             if bar is not None:
@@ -297,46 +270,95 @@ class Execution:
                 s.close()
             for d in unzipped.values():
                 shutil.rmtree(d, ignore_errors=True)
-        stats.update(steps=self.n_steps, h=self.h, scheme=self.scheme.value, decimations=dict(zip(names, self.decimations)))
-        data = mem.arrays() if mem is not None else np.zeros((0, len(self.columns) + 1))
-        return Result(list(self.columns), data, Path(out) if out is not None else None, stats)
+        stats.update(steps=r.n_steps, h=r.h, scheme=r.scheme.value, decimations=dict(zip(names, r.decimations)))
+        data = mem.arrays() if mem is not None else np.zeros((0, len(r.columns) + 1))
+        return Result(list(r.columns), data, Path(out) if out is not None else None, stats)
 
-    def close(self):
+    def close(self) -> None:
+        """Remove the folder an ``.ssp`` was unpacked into (if any)."""
         if self._tmp is not None:
             self._tmp.cleanup()
             self._tmp = None
 
 
-def _text(value) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    return repr(value) if isinstance(value, float) else str(value)
+def run(system: Optional[System | str | Path] = None, settings: Optional[RunSettings] = None, *,
+        out: Optional[Path | str] = None, keep: bool = True, progress: bool = False,
+        observers: Sequence[Observer] = (), fmu_dir: Optional[Path | str] = None, build: bool | str = True,
+        step: Optional[float] = None, fmu_steps: Optional[Mapping[str, float]] = None,
+        scheme: Scheme | str = Scheme.DEPENDENCY, order: Optional[Sequence[str]] = None,
+        start: Optional[float] = None, stop: Optional[float] = None, output_interval: Optional[float] = None,
+        set: Optional[Mapping[str, object] | Sequence[str]] = None, record: Optional[Sequence[str]] = None,
+        rollback_tol: Optional[float] = None, min_step: Optional[float] = None,
+        rollback_strict: bool = False) -> Result:
+    """Run a co-simulation and return the recorded result.
 
-
-def run(system: Optional[System | str | Path] = None, *, out=None, keep: bool = True, progress: bool = False,
-        observers: Sequence[Observer] = (), **settings) -> Result:
-    """Run a co-simulation and return the recorded :class:`Result`.
+    Either give the settings as one record, ``cosim.run(settings=RunSettings(stop=10.0))``, or as
+    keywords, ``cosim.run(stop=10.0)`` (not both).
 
     Parameters
     ----------
-    system : path of an ``.ssd`` / ``.ssp`` or a :class:`cosim.structure.System`; default the shipped system.
-    out : CSV file written as the run goes (optional).
-    keep : keep the rows in memory for the result (default True).
-    progress : show a progress bar on stderr.
-    observers : extra :class:`cosim.recorder.Observer` objects.
-    **settings : ``fmu_dir``, ``step``, ``fmu_steps`` ({instance: step}), ``scheme``
-        ("dependency", "jacobi", "gauss-seidel"), ``order`` (instance names, Gauss-Seidel),
-        ``start``, ``stop``, ``output_interval``, ``set`` ({"inst.var": value} or
-        ["inst.var=value", ...]), ``record`` (column names or patterns), ``build`` (True: build
-        the project's FMUs into the default ``build/fmus`` or an empty ``fmu_dir`` when missing;
-        "stale": also when older than the sources in fmus/, as ``hfv-cosim run`` does; False: never),
-        ``rollback_tol`` (step-doubling error estimate with FMU-state rollback, see
-        :class:`cosim.algorithm.Rollback`; uniform steps only), ``min_step`` (step / 2**k, k >= 1;
-        default step / 16), ``rollback_strict`` (an estimate above the tolerance at the minimum step
-        is an error instead of taking minimum steps). ``result.stats["rollback"]`` holds
-        ``rejected``, ``estimates``, ``smallest_step``, ``steps_by_size`` and ``base_estimates``.
+    system : str, Path or System, optional
+        An ``.ssd`` / ``.ssp`` file or a :class:`cosim.structure.System`; default the shipped system.
+    settings : RunSettings, optional
+        The run settings as one record (then none of the setting keywords below).
+    out : str or Path, optional
+        CSV file written as the run goes.
+    keep : bool
+        Keep the rows in memory for the result (default True).
+    progress : bool
+        Show a progress bar on stderr.
+    observers : sequence of Observer
+        Extra :class:`cosim.recorder.Observer` objects.
+    fmu_dir : str or Path, optional
+        Folder with the FMU files (see :class:`Execution`).
+    build : bool or "stale"
+        Build the project's FMUs into ``build/fmus`` for the shipped system when missing (True),
+        also when older than ``fmus/`` ("stale"), or never (False).
+    step : float, optional
+        Base communication step [s] (default: the system's, else 0.01).
+    fmu_steps : mapping of str to float, optional
+        ``{instance: step}``, each a whole multiple of ``step`` (multi-rate).
+    scheme : {"dependency", "jacobi", "gauss-seidel"}
+        Exchange scheme.
+    order : sequence of str, optional
+        Gauss-Seidel order of the instances.
+    start, stop : float, optional
+        Start and stop time [s] (default: the system's default experiment).
+    output_interval : float, optional
+        Time between recorded rows [s], a whole multiple of ``step``.
+    set : mapping or sequence of str, optional
+        Start values, ``{"inst.var": value}`` or ``["inst.var=value", ...]``
+        (:attr:`RunSettings.start_values`).
+    record : sequence of str, optional
+        Recorded columns or patterns (default every output).
+    rollback_tol : float, optional
+        Step-doubling error estimate with FMU-state rollback (:class:`cosim.algorithm.Rollback`;
+        uniform steps only).
+    min_step : float, optional
+        Smallest rollback step, ``step / 2**k`` with k >= 1 (default ``step / 16``).
+    rollback_strict : bool
+        An estimate above the tolerance at the minimum step is an error.
+
+    Returns
+    -------
+    Result
+        ``result["plant.h"]``, ``result.time``; ``result.stats["rollback"]`` holds ``rejected``,
+        ``estimates``, ``smallest_step``, ``steps_by_size`` and ``base_estimates``.
+
+    Raises
+    ------
+    CosimError
+        On a setting that does not fit the system (before anything runs) or a failing FMU.
     """
-    ex = Execution(system, **settings)
+    keywords = dict(step=step, fmu_steps=fmu_steps, scheme=scheme, order=order, start=start, stop=stop,
+                    output_interval=output_interval, start_values=set, record=record, rollback_tol=rollback_tol,
+                    min_step=min_step, rollback_strict=rollback_strict)
+    if settings is None:
+        settings = RunSettings.from_keywords(**keywords)
+    elif any(v is not None for k, v in keywords.items() if k not in ("scheme", "rollback_strict")) or \
+            Scheme(scheme) is not Scheme.DEPENDENCY or rollback_strict:
+        raise CosimError("give either settings=RunSettings(...) or setting keywords, not both")
+    ex = Execution(system, settings, fmu_dir=fmu_dir, build=build)
     try:
         return ex.run(out=out, observers=observers, keep=keep, progress=progress)
     finally:

@@ -275,7 +275,7 @@ def validate(system: System, descriptions: Dict[str, object]) -> None:
     vars_by = {name: variables(md) for name, md in descriptions.items()}
     fed: Dict[Tuple[str, str], Connection] = {}
 
-    def lookup(component, var, role, conn):
+    def lookup(component, var, conn):
         if component not in vars_by:
             raise CosimError(f"connection {conn}: unknown instance '{component}' "
                              f"(the system has {', '.join(vars_by)})")
@@ -285,8 +285,8 @@ def validate(system: System, descriptions: Dict[str, object]) -> None:
         return v
 
     for c in system.connections:
-        a = lookup(c.start_element, c.start_connector, "start", c)
-        b = lookup(c.end_element, c.end_connector, "end", c)
+        a = lookup(c.start_element, c.start_connector, c)
+        b = lookup(c.end_element, c.end_connector, c)
         if a.causality != "output":
             raise CosimError(f"connection {c}: {c.start_element}.{c.start_connector} is "
                              f"{'an' if a.causality[0] in 'aeiou' else 'a'} {a.causality}, "
@@ -347,7 +347,8 @@ def binding_from_text(system: System, descriptions: Dict[str, object], assignmen
 
 
 # ---- writing -----------------------------------------------------------------------------------
-def _fmt(value) -> str:
+def format_value(value) -> str:
+    """A start value as SSP / ``--set`` text: ``true``/``false``, ``repr`` of a float, else ``str``."""
     if isinstance(value, bool):
         return "true" if value else "false"
     return repr(value) if isinstance(value, float) else str(value)
@@ -395,11 +396,11 @@ def write_ssd(system: System, path: Path | str, descriptions: Optional[Dict[str,
             plist = ET.SubElement(ps, _q("ssv:Parameters"))
             for p in bound:
                 pe = ET.SubElement(plist, _q("ssv:Parameter"), {"name": p.variable})
-                ET.SubElement(pe, _q(f"ssv:{p.type}"), {"value": _fmt(p.value)})
+                ET.SubElement(pe, _q(f"ssv:{p.type}"), {"value": format_value(p.value)})
         if comp.step is not None:
             anns = ET.SubElement(el, _q("ssd:Annotations"))
             ann = ET.SubElement(anns, _q("ssc:Annotation"), {"type": OSP_ANNOTATION})
-            ET.SubElement(ann, _q("osp:StepSizeHint"), {"value": _fmt(float(comp.step))})
+            ET.SubElement(ann, _q("osp:StepSizeHint"), {"value": format_value(float(comp.step))})
     if system.connections:
         conns = ET.SubElement(sys_el, _q("ssd:Connections"))
         for c in system.connections:
@@ -407,15 +408,15 @@ def write_ssd(system: System, path: Path | str, descriptions: Optional[Dict[str,
                 "startElement": c.start_element, "startConnector": c.start_connector,
                 "endElement": c.end_element, "endConnector": c.end_connector})
     exp = system.experiment
-    attrs = {"startTime": _fmt(float(exp.start))}
+    attrs = {"startTime": format_value(float(exp.start))}
     if exp.stop is not None:
-        attrs["stopTime"] = _fmt(float(exp.stop))
+        attrs["stopTime"] = format_value(float(exp.stop))
     de = ET.SubElement(root, _q("ssd:DefaultExperiment"), attrs)
     if exp.step is not None:
         anns = ET.SubElement(de, _q("ssd:Annotations"))
         ann = ET.SubElement(anns, _q("ssc:Annotation"), {"type": OSP_ANNOTATION})
         alg = ET.SubElement(ann, _q("osp:Algorithm"))
-        ET.SubElement(alg, _q("osp:FixedStepAlgorithm"), {"baseStepSize": _fmt(float(exp.step))})
+        ET.SubElement(alg, _q("osp:FixedStepAlgorithm"), {"baseStepSize": format_value(float(exp.step))})
     ET.indent(root)
     text = ET.tostring(root, encoding="unicode")
     Path(path).write_text('<?xml version="1.0" encoding="UTF-8"?>\n' + text + "\n", encoding="utf-8")
@@ -440,14 +441,16 @@ def export_ssp(system: System, out: Path | str, fmu_paths: Dict[str, Path],
 
 def with_overrides(system: System, parameters: Sequence[ParameterBinding] = (),
                    steps: Optional[Dict[str, float]] = None, experiment: Optional[Experiment] = None) -> System:
-    """A copy of ``system`` with extra start values (later ones win), per-component steps and experiment."""
+    """A copy of ``system`` with extra start values (later ones win), per-component steps and experiment.
+
+    A step for an instance the system lacks is ignored here: :func:`cosim.algorithm.decimation`
+    refuses it first.
+    """
     params = list(system.parameters)
     for p in parameters:
         params = [q for q in params if (q.component, q.variable) != (p.component, p.variable)] + [p]
     comps = list(system.components)
-    for name, step in (steps or {}).items():
-        if name not in system.names():
-            raise CosimError(f"step given for unknown instance '{name}' (the system has {', '.join(system.names())})")
+    for name, step in (steps or {}).items():  # names checked by cosim.algorithm.decimation
         comps = [replace(c, step=step) if c.name == name else c for c in comps]
     return replace(system, components=comps, parameters=params,
                    experiment=experiment if experiment is not None else system.experiment)

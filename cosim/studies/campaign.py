@@ -37,19 +37,15 @@ from typing import Callable, Dict, List, Mapping, Optional, Sequence, Tuple
 import numpy as np
 
 from cosim.errors import CosimError
+from cosim.settings import split_assignment
+from cosim.studies.scenario import BACK_AT_ONE, DESIGNS, SETTLE, STATE_BOUNDS
 
 #: plant coefficient perturbations sampled by the Monte Carlo (relative, uniform +-spread)
 PERTURBATIONS = ("plant.dCL", "plant.dCD", "plant.dCM", "plant.dCMde", "plant.dT")
 #: initial-state parameters of the plant (for ``--range``)
 INITIAL_STATES = ("plant.V0", "plant.h0", "plant.alpha0", "plant.gamma0", "plant.q0")
-DESIGNS = {"indirect": 1, "direct": 2}
 RECORD = ["plant.V", "plant.h", "plant.alpha", "plant.gamma", "plant.q", "gndsc.e_h", "pid.e_V",
           "gndsc.delta_e", "pid.Phi", "gndsc.m1", "gndsc.m3"]
-#: column: (lowest, highest) allowed over the run; outside = not bounded (as ``hfv-cosim sensitivity``)
-STATE_BOUNDS = {"plant.V": (6000.0, 10000.0), "plant.h": (80000.0, 95000.0),
-                "plant.alpha": (-0.5, 0.5), "plant.gamma": (-0.3, 0.3), "plant.q": (-2.0, 2.0)}
-SETTLE = 30.0  # s, default start of the settled window (half the run when the run is shorter)
-M_ONE = 0.999  # "m back at 1": m >= M_ONE from then on to the end of the run
 
 #: summary columns of a row, after ``run``, ``status``, ``attempts`` and the parameter columns
 METRICS = ("t_end", "e_h_final", "e_V_final", "e_h_max_settled", "delta_e_peak", "Phi_peak",
@@ -93,10 +89,7 @@ def _number(text: str, where: str):
 
 
 def _name_value(text: str, what: str) -> Tuple[str, str]:
-    if "=" not in text or "." not in text.split("=", 1)[0]:
-        raise CosimError(f"{what} {text}: expected INSTANCE.VAR=VALUE")
-    name, value = text.split("=", 1)
-    return name.strip(), value.strip()
+    return split_assignment(text, what, dotted=True)
 
 
 def parse_set(text: str) -> Tuple[str, object]:
@@ -233,7 +226,7 @@ def typed_cases(cases: List[dict], fmu_dir, stop: float, step: float) -> List[di
 
 # ---- one run -----------------------------------------------------------------------------------
 def _back_at_one(t: np.ndarray, m: np.ndarray) -> float:
-    below = np.nonzero(~(m >= M_ONE))[0]
+    below = np.nonzero(~(m >= BACK_AT_ONE))[0]
     if below.size == 0:
         return float(t[0])
     k = int(below[-1])
@@ -754,15 +747,9 @@ def command(args) -> int:
         cases = make_cases(args.samples, args.seed, args.spread, [f"plant.{q}" for q in perturb], ranges, grid, fixed)
         fmu_dir = Path(args.fmus) if args.fmus else None
         if fmu_dir is None:
-            from cosim.build import DEFAULT_OUT
-            from cosim.build import ensure_fmus
-            from cosim.structure import load_system
+            from cosim.build import ensure_default_fmus
 
-            fmu_dir = Path(DEFAULT_OUT)
-            system, tmp = load_system(None)
-            ensure_fmus(system, fmu_dir, check_stale=True)
-            if tmp is not None:
-                tmp.cleanup()
+            fmu_dir = ensure_default_fmus()
         cases = typed_cases(cases, fmu_dir, args.stop, args.step)
     except CosimError as e:
         print(f"{prog}: error: {e}", file=sys.stderr)

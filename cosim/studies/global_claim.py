@@ -39,6 +39,8 @@ from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
+from cosim.studies.scenario import DESIGNS
+
 DEG = math.pi / 180.0
 THETA0 = 3.5 * DEG                 # the paper's initial pitch angle (alpha0 = 3.5 deg, gamma0 = 0)
 # NN windows (GndscParams defaults): centre and half-width of gamma, theta, q
@@ -97,7 +99,6 @@ CONFIGS = {
     "no switching": {"gndsc.switching": False},
     "switching + limits": {"gndsc.switching": True, "plant.limits": True},
 }
-DESIGNS = {"indirect": 1, "direct": 2}
 
 
 def case(name: str) -> Case:

@@ -31,6 +31,8 @@ from typing import Dict, List, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 
+from cosim.studies.scenario import DESIGNS, SETTLE, STATE_BOUNDS
+
 #: (name, column, unit, scale applied before reporting)
 VARIABLES: Tuple[Tuple[str, str, str, float], ...] = (
     ("h", "plant.h", "ft", 1.0),
@@ -44,12 +46,7 @@ DEFAULT_DT_MAX = (0.0005, 0.001, 0.002, 0.005, 0.01)
 DEFAULT_PLANT_STEP = 0.01  # the master's default communication step
 DEFAULT_DT = 0.005  # the plant's default dt_max
 TRACK_BOUND = 50.0  # ft, bound on |h - h_r| over the whole run
-SETTLE = 30.0  # s, start of the "settled" window
-#: column: (lowest, highest) allowed over the run; outside = not bounded
-STATE_BOUNDS = {"plant.V": (6000.0, 10000.0), "plant.h": (80000.0, 95000.0),
-                "plant.alpha": (-0.5, 0.5), "plant.gamma": (-0.3, 0.3), "plant.q": (-2.0, 2.0)}
 KINDS = ("communication", "controller", "plant")
-DESIGNS = {"indirect": 1, "direct": 2}
 
 
 # ---- one run -----------------------------------------------------------------------------------
@@ -513,23 +510,17 @@ def add_subcommand(sub) -> None:
 
 def command(args) -> int:
     from cosim.errors import CosimError
+    from cosim.settings import split_assignment
 
     kinds = [k.strip() for k in args.only.split(",") if k.strip()]
     bad = [k for k in kinds if k not in KINDS]
-    fmu_steps = {}
-    for text in args.fmu_step or []:
-        if "=" not in text:
-            print(f"hfv-cosim sensitivity: error: --fmu-step {text}: expected INSTANCE=Kx or INSTANCE=H", file=sys.stderr)
-            return 2
-        name, value = text.split("=", 1)
-        fmu_steps[name.strip()] = value.strip()
-    sets = {}
-    for text in args.set or []:
-        if "=" not in text:
-            print(f"hfv-cosim sensitivity: error: --set {text}: expected INSTANCE.VAR=VALUE", file=sys.stderr)
-            return 2
-        k, v = text.split("=", 1)
-        sets[k.strip()] = v.strip()
+    try:
+        fmu_steps = dict(split_assignment(t, "--fmu-step", expected="INSTANCE=Kx or INSTANCE=H")
+                         for t in args.fmu_step or [])
+        sets = dict(split_assignment(t, "--set", dotted=True) for t in args.set or [])
+    except CosimError as e:
+        print(f"hfv-cosim sensitivity: error: {e}", file=sys.stderr)
+        return 2
     if bad or not kinds:
         print(f"hfv-cosim sensitivity: error: --only {args.only}: expected some of {', '.join(KINDS)}", file=sys.stderr)
         return 2
@@ -538,13 +529,9 @@ def command(args) -> int:
         return 2
     fmu_dir = args.fmus
     if fmu_dir is None:
-        from cosim.build import default_fmu_dir, ensure_fmus
-        from cosim.structure import load_system
-        fmu_dir = default_fmu_dir(None)
-        system, tmp = load_system(None)
-        ensure_fmus(system, fmu_dir, check_stale=True)
-        if tmp is not None:
-            tmp.cleanup()
+        from cosim.build import ensure_default_fmus
+
+        fmu_dir = ensure_default_fmus()
     designs = ["indirect", "direct"] if args.design == "both" else [args.design]
     out = Path(args.out)
     progress = not args.quiet and sys.stderr.isatty()

@@ -7,6 +7,7 @@ from typing import Dict, List, Optional
 import numpy as np
 
 from cosim.recorder import Observer
+from cosim.studies.scenario import BACK_AT_ONE
 
 WATCH = ("gndsc.e_h", "pid.e_V", "gndsc.delta_e", "pid.Phi", "gndsc.m1", "gndsc.m3", "plant.h", "plant.V")
 
@@ -47,7 +48,7 @@ class SummaryObserver(Observer):
             k = self.idx.get(name)
             if k is None:
                 continue
-            if row[k] >= 0.999:
+            if row[k] >= BACK_AT_ONE:
                 if self.reached[name] is None:
                     self.reached[name] = t
             else:

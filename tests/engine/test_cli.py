@@ -90,13 +90,17 @@ def test_export_ssp_and_run_it(capsys, fmu_dir, tmp_path):
     assert "direct design, 0 to 0.3 s" in err and "gndsc every 0.02 s" in err
 
 
-def test_empty_fmu_dir_is_built_first(capsys, tmp_path):
+def test_fmu_dir_without_the_fmus_is_a_one_line_error(capsys, fmu_dir, tmp_path):
+    """--fmus DIR lacking FMUs names each missing file and the command that builds them; nothing is built."""
     d = tmp_path / "fmus"
     d.mkdir()
+    (d / "HfvPlant.fmu").write_bytes((fmu_dir / "HfvPlant.fmu").read_bytes())
     rc, _, err = run_cli(capsys, "run", "--fmus", str(d), "--stop", "0.05", "--out", str(tmp_path / "b.csv"))
-    assert rc == 0, err
-    assert f"building HfvPlant, GndscController, VelocityPid into {d}" in err
-    assert len(list(d.glob("*.fmu"))) == 3
+    assert rc == 2
+    line = one_line_error(err)
+    assert "GndscController.fmu, VelocityPid.fmu" in line and "HfvPlant.fmu" not in line.split("lacks")[1]
+    assert f"hfv-cosim build --out {d}" in line
+    assert sorted(p.name for p in d.iterdir()) == ["HfvPlant.fmu"]
 
 
 @pytest.mark.parametrize("argv, msg", [
