@@ -26,6 +26,8 @@ def build_fmus(out: Path | str = DEFAULT_OUT, names=None) -> dict[str, Path]:
     """Build the FMUs (all, or those in ``names``) into ``out``; return {model name: path}."""
     from pythonfmu import FmuBuilder
 
+    from cosim.fmu_docs import add_documentation
+
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     root = Path(fmus.__file__).resolve().parent
@@ -40,6 +42,7 @@ def build_fmus(out: Path | str = DEFAULT_OUT, names=None) -> dict[str, Path]:
                 canHandleVariableCommunicationStepSize=True,
             )
         built[name] = Path(path)
+        add_documentation(path)  # documentation/index.html: what it is, its variables, its equations
     return built
 
 

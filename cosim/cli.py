@@ -1,13 +1,6 @@
 """hfv-cosim: FMI 2.0 co-simulation of the global neural DSC of a hypersonic flight vehicle.
 
-Commands (``hfv-cosim COMMAND --help`` for each):
-
-  build         build HfvPlant.fmu, GndscController.fmu and VelocityPid.fmu (with documentation)
-  run           run the co-simulation (default: the paper's nominal scenario) and print a summary
-  export-ssp    write a self-contained .ssp (FMUs, connections, parameter values) for other FMI tools
-  describe      print the variable table of FMUs (name, causality, type, unit, start, ...)
-  sensitivity   step-size sensitivity: ladders of communication, controller and plant steps
-  campaign      Monte Carlo or grid campaign of runs (serial, local processes or dask)
+Every command is listed below with its purpose; ``hfv-cosim COMMAND --help`` gives its options.
 
 ``hfv-cosim run`` with no arguments runs the paper's nominal scenario (indirect design, 100 s,
 +1000 ft altitude and +400 ft/s velocity steps) and prints a short summary.
@@ -117,6 +110,27 @@ def _design_label(ex) -> str:
     return f"{design} design{'' if sw else ', no switching'}"
 
 
+def _cmd_describe(args) -> int:
+    from pathlib import Path
+
+    from cosim.describe import csv_text, markdown
+    from cosim.errors import CosimError
+
+    try:
+        if args.fmu:
+            files = [Path(f) for f in args.fmu]
+        else:
+            from cosim.build import FMU_SOURCES, ensure_default_fmus
+
+            d = ensure_default_fmus() if args.fmus is None else Path(args.fmus)
+            files = [d / f"{name}.fmu" for name in FMU_SOURCES]
+        print((csv_text if args.format == "csv" else markdown)(files), end="")
+    except CosimError as e:
+        print(f"hfv-cosim describe: error: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
 def _cmd_export(args) -> int:
     from cosim.errors import CosimError
     from cosim.structure import export_ssp
@@ -168,7 +182,8 @@ def make_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="hfv-cosim", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    b = sub.add_parser("build", help="build HfvPlant.fmu, GndscController.fmu and VelocityPid.fmu")
+    b = sub.add_parser("build", help="build HfvPlant.fmu, GndscController.fmu and VelocityPid.fmu "
+                       "(each with documentation/index.html)")
     b.add_argument("--out", default="build/fmus", help="output folder (default build/fmus)")
     b.set_defaults(func=_cmd_build)
 
@@ -193,6 +208,15 @@ def make_parser() -> argparse.ArgumentParser:
     e.add_argument("output", metavar="OUT.ssp")
     _add_system_options(e, scheme=False)
     e.set_defaults(func=_cmd_export)
+
+    d = sub.add_parser("describe", help="print the variable table of FMUs (name, causality, type, unit, start, "
+                       "description) from their modelDescription",
+                       description="Print each FMU's variables from its modelDescription.xml, as Markdown or CSV.")
+    d.add_argument("fmu", nargs="*", metavar="FMU", help="FMU files (default: the three FMUs of this project, "
+                   "built into build/fmus first when missing or stale)")
+    d.add_argument("--fmus", metavar="DIR", help="folder of the project's FMUs (instead of build/fmus)")
+    d.add_argument("--format", choices=("markdown", "csv"), default="markdown", help="output format (default markdown)")
+    d.set_defaults(func=_cmd_describe)
 
     from cosim.studies.sensitivity import add_subcommand as _add_sensitivity
     _add_sensitivity(sub)

@@ -270,9 +270,10 @@ def analyse(lad: Ladder, settle: float = SETTLE) -> Ladder:
     rows = []
     usable = [o is not None and o.ok and o.bounded for o in outs]
     t = ref.time if usable[0] else None
+    # the settled window t >= settle; empty when the run stops before it (the settled columns then
+    # stay empty, never the whole-run values again)
     settled = (t >= settle - 1e-9) if t is not None else None
-    if settled is not None and not np.any(settled):
-        settled = np.ones_like(t, dtype=bool)
+    any_settled = settled is not None and bool(np.any(settled))
 
     def series(o, col, scale):
         return o.data[col] * scale
@@ -299,8 +300,9 @@ def analyse(lad: Ladder, settle: float = SETTLE) -> Ladder:
         for name, col, unit, scale in VARIABLES:
             a, b, c = (series(outs[j], col, scale) for j in (k - 1, k, k + 1))
             rows[k][f"{name}_p"] = triple_order(np.max(np.abs(b - a)), np.max(np.abs(c - b)), h0, h1, h2)
-            rows[k][f"{name}_p_settled"] = triple_order(np.max(np.abs((b - a)[settled])),
-                                                        np.max(np.abs((c - b)[settled])), h0, h1, h2)
+            if any_settled:
+                rows[k][f"{name}_p_settled"] = triple_order(np.max(np.abs((b - a)[settled])),
+                                                            np.max(np.abs((c - b)[settled])), h0, h1, h2)
     # Richardson estimate of the error of the finest run
     lad.finest = {}
     if len(outs) >= 2 and usable[0] and usable[1]:
@@ -413,8 +415,9 @@ def write_csv(ladders: Sequence[Ladder], path, design: str) -> Path:
         w = csv.writer(f)
         w.writerow(["design"] + keys)
         for lad in ladders:
-            for row in lad.rows:
-                w.writerow([design] + [row[k] for k in keys])
+            for row in lad.rows:  # a settled column without a settled window is empty
+                w.writerow([design] + ["" if k.endswith("_settled") and isinstance(row[k], float)
+                                       and math.isnan(row[k]) else row[k] for k in keys])
     return path
 
 

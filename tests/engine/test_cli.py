@@ -174,6 +174,29 @@ def test_fmu_error_from_a_bad_parameter_exit_1(capsys, fmu_dir, tmp_path):
     assert "pid (VelocityPid.fmu)" in line and "at t = 0 s returned discard" in line and "T_f" in line
 
 
+def test_failed_run_prints_its_error_last_and_no_summary(capsys, fmu_dir, tmp_path):
+    """A run that fails at t = 0 has nothing to summarize: stdout stays empty, the error is the last line."""
+    rc, out, err = run_cli(capsys, "run", "--fmus", str(fmu_dir), "--stop", "0.1", "--set", "pid.T_f=-1",
+                           "--out", str(tmp_path / "x.csv"))
+    assert rc == 1
+    assert out == ""
+    assert err.strip().splitlines()[-1].startswith("hfv-cosim run: error: pid (VelocityPid.fmu)")
+
+
+def test_help_lists_every_command_with_its_purpose(capsys):
+    from cosim.cli import make_parser
+
+    parser = make_parser()
+    sub = next(a for a in parser._actions if a.dest == "command")
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    for name, action in zip(sub.choices, sub._choices_actions):
+        assert action.help, name
+        assert f"{name} {' '.join(action.help.split())}" in text
+    assert set(sub.choices) >= {"build", "run", "export-ssp", "describe", "sensitivity", "campaign"}
+
+
 def test_subprocess_no_traceback_for_user_mistakes(tmp_path):
     p = subprocess.run([sys.executable, "-m", "cosim.cli", "run", "--set", "gndsc.nope=1", "--fmus", "/nonexistent"],
                        cwd=tmp_path, capture_output=True, text=True, env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin"})

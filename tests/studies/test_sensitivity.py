@@ -193,3 +193,9 @@ def test_ladder_analysis_and_outputs(fmu_dir, tmp_path):
     png = S.plot(lads, tmp_path / "s.png")
     assert len(csv.read_text().splitlines()) == 1 + 3 + 3 + 3
     assert png.stat().st_size > 1000
+    # the run (1 s) stops before the settled window (t >= 30 s): the settled columns are empty,
+    # not a repeat of the whole-run values
+    assert com.rows[1]["delta_e_max"] > 0 and math.isnan(com.rows[1]["delta_e_max_settled"])
+    import csv as _csv
+    rows = list(_csv.DictReader(csv.open()))
+    assert rows[1]["delta_e_max_settled"] == "" and rows[1]["h_rms_settled"] == "" and rows[1]["h_max"] != ""
