@@ -166,7 +166,7 @@ def run_case(c: Case, design: str, config: str, step: float = 0.01, stop: float 
     return {"row": row, "t": t, "cols": cols}
 
 
-def _job(args):
+def _job(args, attempt: int = 1):
     c, design, config, step, stop, fmu_dir = args
     return run_case(c, design, config, step, stop, fmu_dir)["row"]
 
@@ -175,12 +175,9 @@ def run_all(cases: Sequence[Case] = CASES, designs: Sequence[str] = tuple(DESIGN
             configs: Sequence[str] = tuple(CONFIGS), step: float = 0.01, stop: float = 60.0,
             fmu_dir=None, jobs: int = 1) -> List[Dict[str, object]]:
     todo = [(c, d, k, step, stop, fmu_dir) for c in cases for d in designs for k in configs]
-    if jobs > 1:
-        from multiprocessing import Pool
+    from cosim.studies.runner import run_all
 
-        with Pool(jobs) as pool:
-            return pool.map(_job, todo)
-    return [_job(a) for a in todo]
+    return run_all(_job, todo, backend="processes", jobs=jobs)
 
 
 def _fmt(v, nd=2) -> str:

@@ -12,12 +12,14 @@ import sys
 
 import numpy as np
 
+from cosim.studies.scenario import DESIGNS
+
 
 def study(stop: float = 40.0, fmu_dir=None, steps=(0.002, 0.005, 0.01, 0.02)):
     import cosim
     from cosim.errors import CosimError
 
-    for design in (1, 2):
+    for design in DESIGNS.values():
         for scheme in ("dependency", "gauss-seidel", "jacobi"):
             for h in steps:
                 try:

@@ -26,11 +26,13 @@ import sys
 import time as _time
 from dataclasses import dataclass, field
 from fractions import Fraction
+from functools import partial
 from pathlib import Path
 from typing import Dict, List, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 
+from cosim.studies.runner import run_all
 from cosim.studies.scenario import DESIGNS, SETTLE, STATE_BOUNDS
 
 #: (name, column, unit, scale applied before reporting)
@@ -104,8 +106,9 @@ def run_case(case: Case, fmu_dir=None, track_bound: float = TRACK_BOUND) -> Outc
     return out
 
 
-def _run_case_star(args):
-    return run_case(*args)
+def _run_one(case: Case, attempt: int, fmu_dir=None, track_bound: float = TRACK_BOUND) -> Outcome:
+    """:func:`run_case` as a job of :func:`cosim.studies.runner.run_all`."""
+    return run_case(case, fmu_dir, track_bound)
 
 
 def _lcm(values: Sequence[float]) -> float:
@@ -207,23 +210,14 @@ def run_ladders(ladders: Sequence[Ladder], fmu_dir=None, jobs: int = 1, progress
         from tqdm import tqdm
         bar = tqdm(total=sum(c.steps() for c in unique), unit="step", unit_scale=True, file=sys.stderr,
                    desc=f"{len(unique)} runs", leave=False)
+    def tick(done, total, outcome):
+        if bar is not None:
+            bar.update(outcome.case.steps())
+
     try:
-        if jobs <= 1 or len(unique) == 1:
-            for c in unique:
-                done[c] = run_case(c, fmu_dir, track_bound)
-                if bar is not None:
-                    bar.update(c.steps())
-        else:
-            import multiprocessing as mp
-            from concurrent.futures import ProcessPoolExecutor, as_completed
-            with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
-                futs = {pool.submit(_run_case_star, (c, str(fmu_dir) if fmu_dir else None, track_bound)): c
-                        for c in unique}
-                for f in as_completed(futs):
-                    c = futs[f]
-                    done[c] = f.result()
-                    if bar is not None:
-                        bar.update(c.steps())
+        outcomes = run_all(partial(_run_one, fmu_dir=str(fmu_dir) if fmu_dir else None, track_bound=track_bound),
+                           unique, backend="processes", jobs=jobs, progress=tick)
+        done.update(zip(unique, outcomes))
     finally:
         if bar is not None:
             bar.close()
