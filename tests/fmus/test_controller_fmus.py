@@ -4,16 +4,14 @@ all three FMUs in one process, refused steps with a logged reason (fmi2Discard, 
 and independence from whether the importer exchanges values during initialization."""
 import math
 import shutil
-from ctypes import byref
 
 import numpy as np
 import pytest
-from fmpy import calloc, extract, free, read_model_description
+from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
 from fmpy.validation import validate_fmu
 
+from helpers import LoggedSlave
 from fmus.gndsc_controller.gndsc import Gndsc, GndscParams, Measurement
 from fmus.hfv_plant.model import integrate
 from fmus.velocity_pid.pid import PidGains, PidState, advance as pid_advance, output as pid_output
@@ -45,27 +43,12 @@ def fmus(fmu_dir):
         shutil.rmtree(f.dir, ignore_errors=True)
 
 
-class Slave:
+class Slave(LoggedSlave):
     """An instantiated FMU through fmpy, collecting its log messages."""
 
     def __init__(self, fmu, name):
-        self.vr, self.type = fmu.vr, fmu.type
-        self.messages = []
-        self._cb = fmi2CallbackFunctions()
-        self._cb.logger = fmi2CallbackLoggerTYPE(self._log)
-        self._cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        self._cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        try:
-            from fmpy.logging import addLoggerProxy
-            addLoggerProxy(byref(self._cb))
-        except Exception:
-            pass
-        self.fmu = FMU2Slave(guid=fmu.md.guid, unzipDirectory=fmu.dir,
-                             modelIdentifier=fmu.md.coSimulation.modelIdentifier, instanceName=name)
-        self.fmu.instantiate(callbacks=self._cb, loggingOn=True)
-
-    def _log(self, component, instance, status, category, message):
-        self.messages.append((status, message.decode("utf-8")))
+        super().__init__(fmu.md, fmu.dir, name, fmu.vr)
+        self.type = fmu.type
 
     def set_any(self, values):
         for k, v in values.items():
@@ -86,19 +69,6 @@ class Slave:
             self.set(**inputs)
         self.fmu.exitInitializationMode()
         return self
-
-    def get(self, names):
-        return self.fmu.getReal([self.vr[n] for n in names])
-
-    def set(self, **values):
-        self.fmu.setReal([self.vr[k] for k in values], [float(v) for v in values.values()])
-
-    def close(self):
-        try:
-            self.fmu.terminate()
-        finally:
-            self.fmu.freeInstance()
-
 
 @pytest.fixture
 def make(fmus):

@@ -2,18 +2,15 @@
 FMU state round trips, independent instances and refused steps with a logged reason."""
 import math
 import shutil
-from ctypes import byref
 
 import numpy as np
 import pytest
 from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
-from fmpy import calloc, free
 from fmpy.validation import validate_fmu
 
 from cosim.build import build_fmus
+from helpers import LoggedSlave
 from fmus.hfv_plant.model import PlantParams, integrate, trim
 
 V0, H0 = 7850.0, 86000.0
@@ -49,27 +46,11 @@ def trim_point():
     return trim(V0, H0)
 
 
-class Plant:
+class Plant(LoggedSlave):
     """An instantiated HfvPlant through fmpy, collecting its log messages."""
 
     def __init__(self, md, unzipped, vr, name="plant"):
-        self.vr = vr
-        self.messages = []
-        self._cb = fmi2CallbackFunctions()
-        self._cb.logger = fmi2CallbackLoggerTYPE(self._log)
-        self._cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        self._cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        try:  # the proxy formats printf-style messages before calling the Python logger
-            from fmpy.logging import addLoggerProxy
-            addLoggerProxy(byref(self._cb))
-        except Exception:
-            pass
-        self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipped,
-                             modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
-        self.fmu.instantiate(callbacks=self._cb, loggingOn=True)
-
-    def _log(self, component, instance, status, category, message):
-        self.messages.append((status, message.decode("utf-8")))
+        super().__init__(md, unzipped, name, vr)
 
     def setup(self, reals=None, booleans=None):
         self.fmu.setupExperiment(startTime=0.0)
@@ -80,17 +61,6 @@ class Plant:
             self.fmu.setBoolean([self.vr[k] for k in booleans], list(booleans.values()))
         self.fmu.exitInitializationMode()
         return self
-
-    def get(self, names):
-        return self.fmu.getReal([self.vr[n] for n in names])
-
-    def set(self, **values):
-        self.fmu.setReal([self.vr[k] for k in values], list(values.values()))
-
-    def close(self):
-        self.fmu.terminate()
-        self.fmu.freeInstance()
-
 
 @pytest.fixture
 def make_plant(md, unzipped, vr):

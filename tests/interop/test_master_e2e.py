@@ -16,6 +16,7 @@ import pytest
 
 import cosim
 from cosim.structure import export_ssp
+from helpers import libcosim_ssp
 
 CONTRACT = ["plant.V", "plant.h", "plant.alpha", "plant.gamma", "plant.theta", "plant.q", "plant.T", "plant.D",
             "plant.L", "plant.Myy", "plant.qbar", "gndsc.delta_e", "gndsc.h_r", "gndsc.e_h", "gndsc.m1", "gndsc.m3",
@@ -70,43 +71,13 @@ def test_exported_ssp_runs_like_the_default_system(fmu_dir, tmp_path, nominal):
     assert np.array_equal(r.data, nominal.data)
 
 
-def _libcosim(ssp, stop, h, columns, given_step=True):
-    from libcosimpy.CosimEnums import CosimVariableType
-    from libcosimpy.CosimExecution import CosimExecution
-    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
-    from libcosimpy.CosimObserver import CosimObserver
-
-    log_output_level(CosimLogLevel.WARNING)
-    if given_step:
-        ex = CosimExecution.from_ssp_file(str(ssp), step_size=int(round(h * 1e9)))
-    else:  # the base step comes from the archive's osp:FixedStepAlgorithm annotation
-        ex = CosimExecution.from_ssp_file(str(ssp))
-    n = int(round(stop / h))
-    ts = CosimObserver.create_time_series(buffer_size=n + 10)
-    ex.add_observer(ts)
-    refs = {}
-    for c in columns:
-        inst, var = c.split(".")
-        i = ex.slave_index_from_instance_name(inst)
-        vr = {v.name.decode(): v.reference for v in ex.slave_variables(i)}[var]
-        refs[c] = (i, vr)
-        ts.start_time_series(i, vr, CosimVariableType.REAL)
-    assert ex.simulate_until(int(round(stop * 1e9)))
-    out = {}
-    for c, (i, vr) in refs.items():
-        t, steps, values = ts.time_series_real_samples(i, vr, from_step=0, sample_count=n + 1)
-        out[c] = (np.array(steps), np.array(values))
-    out["time"] = np.array(t) * 1e-9
-    return out
-
-
 def test_exported_ssp_in_libcosim_matches_the_jacobi_scheme(fmu_dir, tmp_path):
     pytest.importorskip("libcosimpy")
     stop, h = 3.0, 0.01
     ex = cosim.Execution(fmu_dir=fmu_dir, stop=stop, step=h)
     ssp = export_ssp(ex.system, tmp_path / "hfv.ssp", ex.paths, ex.descriptions)
     cols = ["plant.h", "plant.V", "plant.alpha", "plant.q", "gndsc.delta_e", "pid.Phi"]
-    lc = _libcosim(ssp, stop, h, cols)
+    lc = libcosim_ssp(ssp, stop, h, cols)
     k = len(lc["time"])
     assert k >= int(stop / h) and np.allclose(lc["time"], np.arange(k) * h, atol=1e-12)
     jac = cosim.run(ssp, scheme="jacobi", record=cols)
@@ -127,7 +98,7 @@ def test_multi_rate_ssp_in_libcosim_matches_jacobi_decimation(fmu_dir, tmp_path)
     ex = cosim.Execution(fmu_dir=fmu_dir, stop=1.0, fmu_steps={"gndsc": 0.02, "pid": 0.03})
     ssp = export_ssp(ex.system, tmp_path / "mr.ssp", ex.paths, ex.descriptions)
     cols = ["plant.h", "gndsc.delta_e", "pid.Phi"]
-    lc = _libcosim(ssp, 1.0, 0.01, cols, given_step=False)
+    lc = libcosim_ssp(ssp, 1.0, 0.01, cols, given_step=False)
     jac = cosim.run(ssp, scheme="jacobi", record=cols)
     assert list(lc["gndsc.delta_e"][0][:4]) == [0, 2, 4, 6] and list(lc["pid.Phi"][0][:3]) == [0, 3, 6]
     for c in cols:

@@ -63,6 +63,7 @@ import numpy as np
 import pytest
 
 import cosim
+from helpers import libcosim_collect, libcosim_observe, libcosim_ssp
 
 FMUS = ("HfvPlant", "GndscController", "VelocityPid")
 COLS = ["plant.h", "plant.V", "plant.alpha", "plant.q", "gndsc.delta_e", "pid.Phi"]
@@ -189,32 +190,6 @@ def test_model_description_is_meaningful_for_a_parameter_dialog(fmu_dir, name):
 # ================================================================================================
 # Cross-tool agreement
 # ================================================================================================
-def _lc_observe(ex, columns, n):
-    from libcosimpy.CosimEnums import CosimVariableType
-    from libcosimpy.CosimObserver import CosimObserver
-
-    ts = CosimObserver.create_time_series(buffer_size=n + 10)
-    ex.add_observer(ts)
-    refs = {}
-    for c in columns:
-        inst, var = c.split(".")
-        i = ex.slave_index_from_instance_name(inst)
-        vr = {v.name.decode(): v.reference for v in ex.slave_variables(i)}[var]
-        refs[c] = (i, vr)
-        ts.start_time_series(i, vr, CosimVariableType.REAL)
-    return ts, refs
-
-
-def _lc_collect(ts, refs, n):
-    out = {}
-    t = None
-    for c, (i, vr) in refs.items():
-        t, steps, values = ts.time_series_real_samples(i, vr, from_step=0, sample_count=n + 1)
-        out[c] = (np.array(steps), np.array(values))
-    out["time"] = np.array(t) * 1e-9
-    return out
-
-
 def libcosim_direct(fmu_dir, stop, h, columns, components=("plant", "gndsc", "pid"), connections=CONNECTIONS,
                     initial=None):
     """libcosim connecting the FMUs itself: one slave per FMU, one connection per linked variable."""
@@ -235,21 +210,9 @@ def libcosim_direct(fmu_dir, stop, h, columns, components=("plant", "gndsc", "pi
     for (c, var), value in (initial or {}).items():
         assert ex.real_initial_value(idx[c], vrs[c][var], float(value))
     n = int(round(stop / h))
-    ts, refs = _lc_observe(ex, columns, n)
+    ts, refs = libcosim_observe(ex, columns, n)
     assert ex.simulate_until(int(round(stop * 1e9)))
-    return _lc_collect(ts, refs, n)
-
-
-def libcosim_ssp(ssp, stop, h, columns):
-    from libcosimpy.CosimExecution import CosimExecution
-    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
-
-    log_output_level(CosimLogLevel.WARNING)
-    ex = CosimExecution.from_ssp_file(str(ssp), step_size=int(round(h * 1e9)))
-    n = int(round(stop / h))
-    ts, refs = _lc_observe(ex, columns, n)
-    assert ex.simulate_until(int(round(stop * 1e9)))
-    return _lc_collect(ts, refs, n)
+    return libcosim_collect(ts, refs, n)
 
 
 @pytest.fixture(scope="module")

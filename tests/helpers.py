@@ -1,0 +1,88 @@
+"""Helpers the test modules share: an FMU instance driven through fmpy with its log collected, and
+libcosim runs observed into arrays."""
+from ctypes import byref
+
+import numpy as np
+from fmpy.fmi1 import calloc, free
+from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
+                       fmi2CallbackLoggerTYPE)
+
+
+class LoggedSlave:
+    """An instantiated FMU (fmpy ``FMU2Slave``) collecting its log messages as (status, text)."""
+
+    def __init__(self, md, unzipdir, name, vr=None):
+        self.vr = vr if vr is not None else {v.name: v.valueReference for v in md.modelVariables}
+        self.messages = []
+        self._cb = fmi2CallbackFunctions()
+        self._cb.logger = fmi2CallbackLoggerTYPE(self._log)
+        self._cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        self._cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        try:  # the proxy formats printf-style messages before calling the Python logger
+            from fmpy.logging import addLoggerProxy
+            addLoggerProxy(byref(self._cb))
+        except Exception:
+            pass
+        self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipdir,
+                             modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+        self.fmu.instantiate(callbacks=self._cb, loggingOn=True)
+
+    def _log(self, component, instance, status, category, message):
+        self.messages.append((status, message.decode("utf-8")))
+
+    def get(self, names):
+        return self.fmu.getReal([self.vr[n] for n in names])
+
+    def set(self, **values):
+        self.fmu.setReal([self.vr[k] for k in values], [float(v) for v in values.values()])
+
+    def close(self):
+        try:
+            self.fmu.terminate()
+        finally:
+            self.fmu.freeInstance()
+
+
+def libcosim_observe(ex, columns, n):
+    """Time series observers on ``columns`` (INSTANCE.VAR) of a libcosim execution for ``n`` steps."""
+    from libcosimpy.CosimEnums import CosimVariableType
+    from libcosimpy.CosimObserver import CosimObserver
+
+    ts = CosimObserver.create_time_series(buffer_size=n + 10)
+    ex.add_observer(ts)
+    refs = {}
+    for c in columns:
+        inst, var = c.split(".")
+        i = ex.slave_index_from_instance_name(inst)
+        vr = {v.name.decode(): v.reference for v in ex.slave_variables(i)}[var]
+        refs[c] = (i, vr)
+        ts.start_time_series(i, vr, CosimVariableType.REAL)
+    return ts, refs
+
+
+def libcosim_collect(ts, refs, n):
+    """{column: (steps, values)} and ``time`` [s] of the observed series."""
+    out = {}
+    t = None
+    for c, (i, vr) in refs.items():
+        t, steps, values = ts.time_series_real_samples(i, vr, from_step=0, sample_count=n + 1)
+        out[c] = (np.array(steps), np.array(values))
+    out["time"] = np.array(t) * 1e-9
+    return out
+
+
+def libcosim_ssp(ssp, stop, h, columns, given_step=True):
+    """Run an .ssp in libcosim to ``stop`` at step ``h`` (from the archive's annotation when not
+    ``given_step``) and return the observed columns."""
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+
+    log_output_level(CosimLogLevel.WARNING)
+    if given_step:
+        ex = CosimExecution.from_ssp_file(str(ssp), step_size=int(round(h * 1e9)))
+    else:  # the base step comes from the archive's osp:FixedStepAlgorithm annotation
+        ex = CosimExecution.from_ssp_file(str(ssp))
+    n = int(round(stop / h))
+    ts, refs = libcosim_observe(ex, columns, n)
+    assert ex.simulate_until(int(round(stop * 1e9)))
+    return libcosim_collect(ts, refs, n)
