@@ -77,7 +77,28 @@ class Op:
 
 
 def decimation(base: float, steps: Dict[str, float], names: Sequence[str]) -> List[int]:
-    """Integer decimation factor per slave; a step that is not a whole multiple of ``base`` is an error."""
+    """Integer decimation factor of each slave.
+
+    Parameters
+    ----------
+    base : float
+        Base step [s] (finite, > 0).
+    steps : dict of str to float
+        Step of some slaves [s], each a whole multiple of ``base``.
+    names : sequence of str
+        All slave names, in order.
+
+    Returns
+    -------
+    list of int
+        ``steps[name] / base`` for each name (1 where no step is given).
+
+    Raises
+    ------
+    CosimError
+        A step that is not finite and > 0, not a whole multiple of ``base``, or given for a name
+        not in ``names``.
+    """
     if not (math.isfinite(base) and base > 0.0):
         raise CosimError(f"base step {base!r} s: expected a finite value > 0")
     out = []
@@ -100,7 +121,22 @@ def decimation(base: float, steps: Dict[str, float], names: Sequence[str]) -> Li
 
 
 def count_steps(start: float, stop: float, h: float, what: str = "stop time") -> int:
-    """Number of base steps from ``start`` to ``stop``; the span must be a whole number of steps."""
+    """Number of base steps from ``start`` to ``stop``.
+
+    Parameters
+    ----------
+    start, stop : float
+        Times [s], finite, ``stop > start``.
+    h : float
+        Base step [s].
+    what : str
+        How ``stop`` is named in the error.
+
+    Returns
+    -------
+    int
+        ``(stop - start) / h``, which must be a whole number (to 1e-9 relative).
+    """
     if not (math.isfinite(start) and math.isfinite(stop)):
         raise CosimError(f"start time {start!r} s and {what} {stop!r} s must be finite")
     if stop <= start:
@@ -416,7 +452,26 @@ class FixedStep:
 
 # ---- rollback: step-doubling error estimate with FMU-state rollback ----------------------------
 def rollback_levels(h: float, min_step: Optional[float], tol: float) -> int:
-    """Number ``k`` of halvings allowed below the base step ``h`` (``min_step = h / 2**k``, k >= 1)."""
+    """Number ``k`` of halvings allowed below the base step ``h`` (``min_step = h / 2**k``, k >= 1).
+
+    Parameters
+    ----------
+    h : float
+        Base step [s].
+    min_step : float or None
+        Smallest step [s]; None gives the default ``h / 16``.
+    tol : float
+        The rollback tolerance (checked here: finite, > 0).
+
+    Returns
+    -------
+    int
+
+    Raises
+    ------
+    CosimError
+        A bad tolerance, or a minimum step that is not ``h`` divided by a power of two (2 to 2^30).
+    """
     if isinstance(tol, bool) or not isinstance(tol, (int, float)) or not (math.isfinite(tol) and tol > 0.0):
         raise CosimError(f"rollback tolerance {tol!r}: expected a finite value > 0")
     if min_step is None:

@@ -157,8 +157,26 @@ def _parameter_set(node, component: str, where: str) -> List[ParameterBinding]:
 
 
 def read_ssd(path: Path | str, base_dir: Optional[Path] = None) -> System:
-    """Read ``SystemStructure.ssd``; component sources are taken relative to ``base_dir`` (default:
-    the file's folder)."""
+    """Read an SSP 1.0 ``SystemStructure.ssd``.
+
+    Parameters
+    ----------
+    path : str or Path
+        The ``.ssd`` file.
+    base_dir : Path, optional
+        Folder the component sources are relative to (default: the file's folder).
+
+    Returns
+    -------
+    System
+        Components (with OSP step-size hints), connections, parameter bindings (inline or from
+        ``.ssv`` files) and the default experiment (with the OSP base step).
+
+    Raises
+    ------
+    CosimError
+        A missing or malformed file, naming it and what is wrong.
+    """
     path = Path(path)
     try:
         root = ET.parse(path).getroot()
@@ -225,10 +243,19 @@ def read_ssd(path: Path | str, base_dir: Optional[Path] = None) -> System:
 
 
 def load_system(path: Optional[Path | str] = None) -> Tuple[System, Optional[tempfile.TemporaryDirectory]]:
-    """Read a system from an ``.ssd`` file or an ``.ssp`` archive (default: the shipped system).
+    """Read a system from an ``.ssd`` file or an ``.ssp`` archive.
 
-    Returns the system and, for an ``.ssp``, the temporary folder it was unpacked into (keep a
-    reference to it while the FMUs are in use; it is removed when collected or cleaned up).
+    Parameters
+    ----------
+    path : str or Path, optional
+        The file (default: the shipped ``SystemStructure.ssd``).
+
+    Returns
+    -------
+    system : System
+    tmp : tempfile.TemporaryDirectory or None
+        For an ``.ssp``, the folder it was unpacked into (keep a reference while the FMUs are in
+        use; it is removed when collected or cleaned up); None for an ``.ssd``.
     """
     path = Path(path) if path is not None else DEFAULT_SSD
     if path.suffix.lower() == ".ssp":
@@ -261,7 +288,17 @@ class VariableInfo:
 
 
 def variables(md) -> Dict[str, VariableInfo]:
-    """Variables of an fmpy ModelDescription by name."""
+    """The variables of a model description by name.
+
+    Parameters
+    ----------
+    md : fmpy ModelDescription
+
+    Returns
+    -------
+    dict of str to VariableInfo
+        Value reference, type, causality, variability and start text of each variable.
+    """
     return {v.name: VariableInfo(v.name, v.valueReference, v.type, v.causality, v.variability, v.start)
             for v in md.modelVariables}
 
@@ -269,8 +306,18 @@ def variables(md) -> Dict[str, VariableInfo]:
 def validate(system: System, descriptions: Dict[str, object]) -> None:
     """Check every connection and parameter binding against the FMUs' model descriptions.
 
-    ``descriptions`` maps instance name to an fmpy ModelDescription. Raises :class:`CosimError`
-    naming the component and the variable at the first problem found.
+    Parameters
+    ----------
+    system : System
+    descriptions : dict of str to fmpy ModelDescription
+        The model description of each instance.
+
+    Raises
+    ------
+    CosimError
+        At the first problem found (unknown instance or variable, a connection that does not run
+        from an output to an input of the same Real type, an input driven twice, a bad start
+        value), naming the component and the variable.
     """
     vars_by = {name: variables(md) for name, md in descriptions.items()}
     fed: Dict[Tuple[str, str], Connection] = {}
@@ -314,7 +361,22 @@ def validate(system: System, descriptions: Dict[str, object]) -> None:
 
 def check_binding(p: ParameterBinding, vars_by: Dict[str, Dict[str, VariableInfo]],
                   fed: Dict[Tuple[str, str], Connection]) -> None:
-    """Check a start value: known instance and variable, a parameter or an input, matching type."""
+    """Check one start value.
+
+    Parameters
+    ----------
+    p : ParameterBinding
+    vars_by : dict
+        ``{instance: {variable: VariableInfo}}`` (see :func:`variables`).
+    fed : dict
+        ``{(instance, input): Connection}`` of the connected inputs.
+
+    Raises
+    ------
+    CosimError
+        Unknown instance or variable, not a parameter or input, a connected input, or a type
+        other than the variable's.
+    """
     if p.component not in vars_by:
         raise CosimError(f"{p.component}.{p.variable}: unknown instance '{p.component}' "
                          f"(the system has {', '.join(vars_by)})")
@@ -333,7 +395,25 @@ def check_binding(p: ParameterBinding, vars_by: Dict[str, Dict[str, VariableInfo
 
 
 def binding_from_text(system: System, descriptions: Dict[str, object], assignment: str) -> ParameterBinding:
-    """Parse ``INSTANCE.VAR=VALUE`` into a typed binding, the type taken from the model description."""
+    """Parse ``INSTANCE.VAR=VALUE`` into a typed binding.
+
+    Parameters
+    ----------
+    system : System
+    descriptions : dict of str to fmpy ModelDescription
+    assignment : str
+        ``INSTANCE.VAR=VALUE`` (``true``/``false``/``1``/``0`` for a Boolean).
+
+    Returns
+    -------
+    ParameterBinding
+        The value typed as the model description declares the variable.
+
+    Raises
+    ------
+    CosimError
+        Malformed text, unknown instance or variable, or a value that is not of the variable's type.
+    """
     if "=" not in assignment or "." not in assignment.split("=", 1)[0]:
         raise CosimError(f"--set {assignment}: expected INSTANCE.VAR=VALUE")
     lhs, text = assignment.split("=", 1)
@@ -358,9 +438,16 @@ def write_ssd(system: System, path: Path | str, descriptions: Optional[Dict[str,
               sources: Optional[Dict[str, str]] = None) -> None:
     """Write ``system`` as an SSP 1.0 ``SystemStructure.ssd``.
 
-    With ``descriptions`` (instance -> ModelDescription) every component gets connectors for its
-    connected variables, typed from the FMU (libcosim requires a connector for each). ``sources``
-    overrides the component sources (e.g. ``resources/HfvPlant.fmu`` inside an ``.ssp``).
+    Parameters
+    ----------
+    system : System
+    path : str or Path
+        The file written.
+    descriptions : dict of str to fmpy ModelDescription, optional
+        With them every component gets connectors for its connected variables, typed from the
+        FMU (libcosim requires a connector for each).
+    sources : dict of str to str, optional
+        Component sources to write instead (e.g. ``resources/HfvPlant.fmu`` inside an ``.ssp``).
     """
     for prefix, uri in NS.items():
         ET.register_namespace(prefix, uri)
@@ -424,7 +511,23 @@ def write_ssd(system: System, path: Path | str, descriptions: Optional[Dict[str,
 
 def export_ssp(system: System, out: Path | str, fmu_paths: Dict[str, Path],
                descriptions: Dict[str, object]) -> Path:
-    """Write a self-contained ``.ssp``: ``SystemStructure.ssd`` plus every FMU in ``resources/``."""
+    """Write a self-contained ``.ssp``: ``SystemStructure.ssd`` plus every FMU in ``resources/``.
+
+    Parameters
+    ----------
+    system : System
+    out : str or Path
+        The archive written.
+    fmu_paths : dict of str to Path
+        The FMU file of each instance.
+    descriptions : dict of str to fmpy ModelDescription
+        For the connectors (see :func:`write_ssd`).
+
+    Returns
+    -------
+    Path
+        ``out``.
+    """
     out = Path(out)
     sources = {c.name: f"resources/{Path(fmu_paths[c.name]).name}" for c in system.components}
     with tempfile.TemporaryDirectory(prefix="hfv-cosim-export-") as tmp:
@@ -441,10 +544,22 @@ def export_ssp(system: System, out: Path | str, fmu_paths: Dict[str, Path],
 
 def with_overrides(system: System, parameters: Sequence[ParameterBinding] = (),
                    steps: Optional[Dict[str, float]] = None, experiment: Optional[Experiment] = None) -> System:
-    """A copy of ``system`` with extra start values (later ones win), per-component steps and experiment.
+    """A copy of ``system`` with extra start values, per-component steps and an experiment.
 
-    A step for an instance the system lacks is ignored here: :func:`cosim.algorithm.decimation`
-    refuses it first.
+    Parameters
+    ----------
+    system : System
+    parameters : sequence of ParameterBinding
+        Start values; one for a variable already bound replaces it (later ones win).
+    steps : dict of str to float, optional
+        Communication step of some instances [s]. A step for an instance the system lacks is
+        ignored here: :func:`cosim.algorithm.decimation` refuses it first.
+    experiment : Experiment, optional
+        Replaces the default experiment.
+
+    Returns
+    -------
+    System
     """
     params = list(system.parameters)
     for p in parameters:

@@ -15,7 +15,22 @@ from scipy.linalg import expm
 
 
 def coefficients(wn1: float, wn2: float, z: float):
-    """(a0, a1, a2) of s^3 + a2 s^2 + a1 s + a0."""
+    """Denominator coefficients of the prefilter.
+
+    Parameters
+    ----------
+    wn1 : float
+        Real pole [1/s].
+    wn2 : float
+        Natural frequency of the complex pair [1/s].
+    z : float
+        Damping of the complex pair.
+
+    Returns
+    -------
+    tuple of float
+        ``(a0, a1, a2)`` of ``s^3 + a2 s^2 + a1 s + a0``.
+    """
     a2 = wn1 + 2.0 * z * wn2
     a1 = wn2 ** 2 + 2.0 * z * wn2 * wn1
     a0 = wn1 * wn2 ** 2
@@ -23,6 +38,18 @@ def coefficients(wn1: float, wn2: float, z: float):
 
 
 def continuous(wn1: float, wn2: float, z: float):
+    """Phase-variable state-space form ``x' = A x + B r_c`` with ``x = (r, rdot, rddot)``.
+
+    Parameters
+    ----------
+    wn1, wn2, z : float
+        As in :func:`coefficients`.
+
+    Returns
+    -------
+    A : ndarray, shape (3, 3)
+    B : ndarray, shape (3,)
+    """
     a0, a1, a2 = coefficients(wn1, wn2, z)
     A = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [-a0, -a1, -a2]])
     B = np.array([0.0, 0.0, a0])
@@ -31,7 +58,21 @@ def continuous(wn1: float, wn2: float, z: float):
 
 @lru_cache(maxsize=64)
 def discrete(wn1: float, wn2: float, z: float, h: float):
-    """Exact zero-order-hold discretization (Ad, Bd) for step h."""
+    """Exact zero-order-hold discretization of :func:`continuous` over a step.
+
+    Parameters
+    ----------
+    wn1, wn2, z : float
+        As in :func:`coefficients`.
+    h : float
+        Step [s].
+
+    Returns
+    -------
+    Ad : ndarray, shape (3, 3)
+    Bd : ndarray, shape (3,)
+        ``x(t + h) = Ad x(t) + Bd r_c`` with ``r_c`` held over the step.
+    """
     A, B = continuous(wn1, wn2, z)
     M = np.zeros((4, 4))
     M[:3, :3] = A
@@ -41,6 +82,23 @@ def discrete(wn1: float, wn2: float, z: float, h: float):
 
 
 def step(state: np.ndarray, command: float, h: float, wn1: float, wn2: float, z: float) -> np.ndarray:
-    """State after h seconds with the command held."""
+    """Advance the prefilter state over one step with the command held.
+
+    Parameters
+    ----------
+    state : ndarray, shape (3,)
+        ``(r, rdot, rddot)`` now.
+    command : float
+        The command ``r_c``, held over the step.
+    h : float
+        Step [s].
+    wn1, wn2, z : float
+        As in :func:`coefficients`.
+
+    Returns
+    -------
+    ndarray, shape (3,)
+        The state after ``h`` seconds.
+    """
     Ad, Bd = discrete(float(wn1), float(wn2), float(z), float(h))
     return Ad @ state + Bd * command

@@ -388,14 +388,42 @@ class Gndsc:
 
 
 def proj(p_hat: float, tau: float, lo: float, hi: float) -> float:
-    """Projection (16): tau inside [lo, hi] or pointing inwards at a bound, else 0."""
+    """The projection operator of (16).
+
+    Parameters
+    ----------
+    p_hat : float
+        The estimate now.
+    tau : float
+        The unprojected adaptation rate.
+    lo, hi : float
+        The bounds of the estimate.
+
+    Returns
+    -------
+    float
+        ``tau`` inside ``(lo, hi)`` or where it points inwards at a bound, else 0.
+    """
     if lo < p_hat < hi or (p_hat <= lo and tau >= 0.0) or (p_hat >= hi and tau <= 0.0):
         return tau
     return 0.0
 
 
 def project(p_hat: float, tau: float, h: float, lo: float, hi: float) -> float:
-    """One Euler step of p_hat' = Proj(tau), kept in [lo, hi] (the sampled form of (16))."""
+    """One Euler step of ``p_hat' = Proj(tau)``, kept in ``[lo, hi]`` (the sampled form of (16)).
+
+    Parameters
+    ----------
+    p_hat, tau, lo, hi : float
+        As in :func:`proj`.
+    h : float
+        Step [s].
+
+    Returns
+    -------
+    float
+        The estimate after the step.
+    """
     return min(max(p_hat + h * proj(p_hat, tau, lo, hi), lo), hi)
 
 

@@ -14,12 +14,42 @@ import math
 
 
 def normalize(x: float, lo: float, hi: float) -> float:
-    """Map x to the window [lo, hi] -> [-1, 1]."""
+    """Map ``x`` from its window ``[lo, hi]`` to ``[-1, 1]`` (gap 2 of docs/model.md).
+
+    Parameters
+    ----------
+    x : float
+        The state.
+    lo, hi : float
+        The NN window (``lo < hi``).
+
+    Returns
+    -------
+    float
+        ``xbar = (2x - (lo + hi)) / (hi - lo)``; ``|xbar| <= 1`` inside the window.
+    """
     return (2.0 * x - (lo + hi)) / (hi - lo)
 
 
 def smooth_switch(x: float, r1: float = 0.1, r2: float = 1.0, spread: float = 1.0, b: float = 2.0) -> float:
-    """B(x) of (18): 1 inside r1, 0 outside r2, a smooth bump in between."""
+    """The switching function B of (18): 1 inside ``r1``, 0 outside ``r2``, a smooth bump between.
+
+    Parameters
+    ----------
+    x : float
+        The normalized state ``xbar`` (see :func:`normalize`).
+    r1, r2 : float
+        Inner and outer radius, ``0 <= r1 < r2``.
+    spread : float
+        Spread of the bump (> 0).
+    b : float
+        Order: B is C^(b-1) at ``r1``.
+
+    Returns
+    -------
+    float
+        ``B(x)`` in ``[0, 1]``.
+    """
     ax = abs(x)
     if ax <= r1:
         return 1.0

@@ -30,7 +30,26 @@ class PidState:
 
 
 def output(g: PidGains, s: PidState, e: float):
-    """(Phi, unsaturated Phi, filtered derivative D) for the error e and the state s."""
+    """The PID output for the error ``e`` in the state ``s``.
+
+    Parameters
+    ----------
+    g : PidGains
+        Gains, filter time constant and limits.
+    s : PidState
+        Integral and derivative-filter state.
+    e : float
+        Velocity error ``V_r - V`` [ft/s].
+
+    Returns
+    -------
+    Phi : float
+        The output (limited when ``g.limits``).
+    u : float
+        The unlimited output.
+    D : float
+        The filtered derivative of ``e`` [ft/s^2].
+    """
     D = (e - s.x_f) / g.T_f
     u = g.Kp * e + g.Ki * s.I + g.Kd * D
     Phi = min(max(u, g.Phi_min), g.Phi_max) if g.limits else u
@@ -38,7 +57,25 @@ def output(g: PidGains, s: PidState, e: float):
 
 
 def advance(g: PidGains, s: PidState, e: float, h: float) -> PidState:
-    """State after h seconds with e held."""
+    """The PID state after one step with ``e`` held.
+
+    Parameters
+    ----------
+    g : PidGains
+        Gains, filter time constant and limits.
+    s : PidState
+        The state now.
+    e : float
+        Velocity error, held over the step [ft/s].
+    h : float
+        Step [s].
+
+    Returns
+    -------
+    PidState
+        The integral by one Euler step (held while saturated in the direction of ``e``) and the
+        derivative filter by its exact solution.
+    """
     Phi, u, _ = output(g, s, e)
     saturated = g.limits and ((u > g.Phi_max and e > 0.0) or (u < g.Phi_min and e < 0.0))
     I = s.I if saturated else s.I + e * h
