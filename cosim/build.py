@@ -53,6 +53,16 @@ def default_fmu_dir(system_path) -> Optional[Path]:
     return None
 
 
+def check_fmu_dir(system: System, fmu_dir: Path) -> None:
+    """Refuse an FMU folder that lacks some of the system's FMU files, naming them all (and, for this
+    project's FMUs, the command that builds them)."""
+    missing = sorted({Path(c.source).name for c in system.components if not system.fmu_path(c, fmu_dir).is_file()})
+    if missing:
+        ours = all(Path(m).stem in FMU_SOURCES for m in missing)
+        raise CosimError(f"FMU folder {fmu_dir} lacks {', '.join(missing)}"
+                         + (f" (build them with `hfv-cosim build --out {fmu_dir}`)" if ours else ""))
+
+
 def ensure_fmus(system: System, fmu_dir: Optional[Path], check_stale: bool = False,
                 log=lambda msg: print(msg, file=sys.stderr)) -> None:
     """Build the project's FMUs the system needs when they are missing (or stale) in ``fmu_dir``.

@@ -122,7 +122,14 @@ def _cmd_describe(args) -> int:
         else:
             from cosim.build import FMU_SOURCES, ensure_default_fmus
 
-            d = ensure_default_fmus() if args.fmus is None else Path(args.fmus)
+            if args.fmus is None:
+                d = ensure_default_fmus()
+            else:
+                from cosim.build import check_fmu_dir
+                from cosim.structure import load_system
+
+                d = Path(args.fmus)
+                check_fmu_dir(load_system(None)[0], d)
             files = [d / f"{name}.fmu" for name in FMU_SOURCES]
         print((csv_text if args.format == "csv" else markdown)(files), end="")
     except CosimError as e:

@@ -25,7 +25,7 @@ from typing import Dict, List, Mapping, Optional, Sequence
 import numpy as np
 
 from cosim.algorithm import Algorithm, FixedStep, Rollback, Scheme, Stepper
-from cosim.build import FMU_SOURCES, default_fmu_dir, ensure_fmus
+from cosim.build import check_fmu_dir, default_fmu_dir, ensure_fmus
 from cosim.errors import CosimError
 from cosim.fmu import FmuSlave, _Logger, _read_md
 from cosim.recorder import CsvRecorder, MemoryRecorder, Observer
@@ -58,15 +58,6 @@ class Result:
 
 
 # ---- execution ---------------------------------------------------------------------------------
-def _missing_fmus(system: System, fmu_dir: Path) -> None:
-    """Refuse an FMU folder that lacks some of the system's FMU files, naming them all."""
-    missing = sorted({Path(c.source).name for c in system.components if not system.fmu_path(c, fmu_dir).is_file()})
-    if missing:
-        ours = all(Path(m).stem in FMU_SOURCES for m in missing)
-        raise CosimError(f"FMU folder {fmu_dir} lacks {', '.join(missing)}"
-                         + (f" (build them with `hfv-cosim build --out {fmu_dir}`)" if ours else ""))
-
-
 class Execution:
     """A system ready to run: loaded, settings resolved and checked (nothing runs yet).
 
@@ -129,7 +120,7 @@ class Execution:
         self.descriptions = {}
         for c in sysobj.components:
             if self.fmu_dir is not None and not self.paths[c.name].is_file():
-                _missing_fmus(sysobj, self.fmu_dir)
+                check_fmu_dir(sysobj, self.fmu_dir)
             self.descriptions[c.name] = _read_md(self.paths[c.name], c.name)
         # resolve: every check of the settings against the system, once
         self.resolved: ResolvedRun = settings.resolve(sysobj, self.descriptions)

@@ -204,14 +204,12 @@ def _local(case: dict, attempt: int, fmu_dir, settings: dict, hook=None) -> dict
 
 # ---- the campaign ------------------------------------------------------------------------------
 def _fmu_files(fmu_dir) -> List[Path]:
+    from cosim.build import check_fmu_dir
     from cosim.structure import load_system
 
     system, _ = load_system(None)  # an .ssd: no folder to clean up
-    files = [Path(fmu_dir) / Path(c.source).name for c in system.components]
-    for f in files:
-        if not f.is_file():
-            raise CosimError(f"FMU file {f} not found")
-    return list(dict.fromkeys(files))
+    check_fmu_dir(system, Path(fmu_dir))
+    return list(dict.fromkeys(Path(fmu_dir) / Path(c.source).name for c in system.components))
 
 
 def _killed_row(case: dict, attempt: int, e: BaseException) -> dict:

@@ -525,10 +525,19 @@ def command(args) -> int:
         print("hfv-cosim sensitivity: error: --steps needs at least two steps > 0", file=sys.stderr)
         return 2
     fmu_dir = args.fmus
-    if fmu_dir is None:
-        from cosim.build import ensure_default_fmus
+    try:
+        if fmu_dir is None:
+            from cosim.build import ensure_default_fmus
 
-        fmu_dir = ensure_default_fmus()
+            fmu_dir = ensure_default_fmus()
+        else:
+            from cosim.build import check_fmu_dir
+            from cosim.structure import load_system
+
+            check_fmu_dir(load_system(None)[0], Path(fmu_dir))
+    except CosimError as e:
+        print(f"hfv-cosim sensitivity: error: {e}", file=sys.stderr)
+        return 2
     designs = ["indirect", "direct"] if args.design == "both" else [args.design]
     out = Path(args.out)
     progress = not args.quiet and sys.stderr.isatty()

@@ -4,8 +4,8 @@ A fenced block whose info string holds the word ``runnable`` (```` ```sh runnabl
 ```` ```python runnable ````) is run, block after block in the order of its document, in one
 temporary folder per document that has the session's FMUs in ``build/fmus``: shell blocks by bash
 (``hfv-cosim`` is ``python3 -m cosim.cli`` of this checkout), Python blocks in one namespace per
-document. Long studies run shorter: ``hfv-cosim run/sensitivity/campaign`` get ``--stop 2`` and a
-campaign at most 2 samples; nothing else is changed. Blocks without the marker are synopses
+document. Long studies run shorter: ``hfv-cosim run/sensitivity/campaign`` get ``--stop 2``, a
+campaign at most 2 samples, run serially; nothing else is changed. Blocks without the marker are synopses
 (``[--option ...]``) or need something a test machine lacks (a Dask scheduler).
 
 Inline commands (`` `hfv-cosim ...` `` spans without ``[`` or ``...``) are parsed by the CLI's own
@@ -52,7 +52,7 @@ def shorten(line: str) -> str:
         code = code.rstrip() + f" --stop {STOP}"
     if m.group(1) == "campaign":
         code = re.sub(r"--samples (\d+)", lambda s: f"--samples {min(2, int(s.group(1)))}", code)
-        code += " --no-plot --quiet"
+        code += " --serial --no-plot --quiet"  # the Dask paths have their own tests
     return code + (f" #{comment}" if comment else "")
 
 

@@ -103,6 +103,19 @@ def test_fmu_dir_without_the_fmus_is_a_one_line_error(capsys, fmu_dir, tmp_path)
     assert sorted(p.name for p in d.iterdir()) == ["HfvPlant.fmu"]
 
 
+@pytest.mark.parametrize("command", ["run", "export-ssp", "describe", "sensitivity", "campaign"])
+def test_every_command_refuses_an_fmu_dir_without_the_fmus(capsys, tmp_path, command):
+    d = tmp_path / "nothing"
+    d.mkdir()
+    argv = [command] + (["x.ssp"] if command == "export-ssp" else []) + ["--fmus", str(d)]
+    rc = main(argv)
+    err = capsys.readouterr().err
+    assert rc == 2
+    line = one_line_error(err, prefix=f"hfv-cosim {command}: error: ")
+    assert "GndscController.fmu, HfvPlant.fmu, VelocityPid.fmu" in line and f"hfv-cosim build --out {d}" in line
+    assert list(d.iterdir()) == []
+
+
 @pytest.mark.parametrize("argv, msg", [
     (["--set", "gndsc.nope=1"], "--set gndsc.nope=1: instance 'gndsc' has no variable 'nope'"),
     (["--set", "ctrl.k=1"], "--set ctrl.k=1: unknown instance 'ctrl'"),

@@ -215,3 +215,35 @@ def test_system_description_errors(tmp_path):
     (tmp_path / "bad.ssp").write_text("zip?")
     with pytest.raises(CosimError, match="not a zip archive"):
         cosim.run(tmp_path / "bad.ssp")
+
+
+def test_settings_record_is_the_keywords(loop_ssd):
+    """cosim.run(settings=RunSettings(...)) gives the run of the same keywords; the record is frozen
+    and resolved once (Execution.resolved), mixing both forms is refused."""
+    import dataclasses
+
+    from cosim import RunSettings
+
+    kw = dict(stop=0.6, step=0.1, scheme="jacobi", set={"gain.k": -1.0}, record=["integ.x"], output_interval=0.2)
+    a = cosim.run(loop_ssd, **kw)
+    s = RunSettings(stop=0.6, step=0.1, scheme="jacobi", start_values={"gain.k": -1.0}, record=("integ.x",),
+                    output_interval=0.2)
+    b = cosim.run(loop_ssd, settings=s)
+    assert a.columns == b.columns == ["integ.x"] and np.array_equal(a.data, b.data)
+    # x_{n+1} = x_n - 0.1 x_{n-1} (Jacobi, k = -1), rows every 2 steps
+    ref = [1.0, 0.9]  # u_0 = -x_0 from the initialization exchange
+    for n in range(1, 6):
+        ref.append(ref[n] - 0.1 * ref[n - 1])
+    assert np.allclose(b["integ.x"], ref[::2], rtol=1e-13, atol=0)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        s.stop = 1.0
+    ex = cosim.Execution(loop_ssd, s)
+    try:
+        assert ex.resolved.n_steps == 6 and ex.resolved.rec_every == 2 and ex.resolved.columns == ["integ.x"]
+        assert ex.h == 0.1 and ex.system.parameters[-1].value == -1.0
+    finally:
+        ex.close()
+    with pytest.raises(CosimError, match="either settings"):
+        cosim.run(loop_ssd, settings=s, stop=1.0)
+    with pytest.raises(CosimError, match="scheme 'euler': expected one of"):
+        RunSettings(scheme="euler")

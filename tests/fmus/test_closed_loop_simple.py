@@ -15,6 +15,8 @@ from fmpy.fmi2 import FMU2Slave
 
 from fmus.hfv_plant.model import trim
 
+pytestmark = pytest.mark.slow  # closed-loop runs of 50-100 s
+
 H = 0.01
 T_END = 100.0
 DEG = math.pi / 180.0

@@ -249,6 +249,7 @@ def test_libcosim_direct_equals_fmpy_master_jacobi_bit_for_bit(runs):
         assert np.array_equal(values, jac[c][steps]), (c, _rel(values, jac[c][steps], jac[c]))
 
 
+@pytest.mark.slow
 def test_libcosim_direct_matches_fmpy_master_jacobi_at_1ms(fmu_dir):
     pytest.importorskip("libcosimpy")
     stop = 2.0

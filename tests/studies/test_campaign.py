@@ -125,6 +125,7 @@ def test_serial_rows(serial_rows):
     assert lines[1].startswith("  fmu discard: 2 (runs 3, 4); e.g. run 3: plant (HfvPlant.fmu)")
 
 
+@pytest.mark.slow
 def test_dask_rows_equal_serial_rows(fmu_dir, serial_rows):
     """An existing scheduler (--scheduler): the FMUs are uploaded, every row equals the serial one."""
     from distributed import LocalCluster
@@ -145,6 +146,7 @@ def _die(case, attempt):
         os._exit(3)
 
 
+@pytest.mark.slow
 def test_killed_worker_loses_only_its_run(fmu_dir, serial_rows):
     import cloudpickle
 

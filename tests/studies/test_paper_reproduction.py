@@ -19,6 +19,8 @@ import cosim
 from fmus.gndsc_controller.gndsc import Gndsc, GndscParams
 from fmus.hfv_plant.model import trim
 
+pytestmark = pytest.mark.slow  # closed-loop runs of 50-100 s
+
 H, STOP = 0.01, 50.0
 
 

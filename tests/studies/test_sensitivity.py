@@ -66,6 +66,7 @@ def test_triple_order_and_lcm():
     assert S._lcm([0.0005, 0.01]) == pytest.approx(0.01)
 
 
+@pytest.mark.slow
 def test_errors_shrink_monotonically(run):
     """Dependency scheme, H = 1, 2, 4, 8 ms: every error against the 1 ms run grows strictly with H
     (the whole ladder is in the asymptotic range for the direct design at 5 s)."""
@@ -76,6 +77,7 @@ def test_errors_shrink_monotonically(run):
         assert e[0] > 0 and all(b > a for a, b in zip(e, e[1:])), (name, e)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scheme", ["dependency", "jacobi", "gauss-seidel"])
 def test_zoh_order_is_one(run, scheme):
     """Observed order of the ZOH coupling error from the Richardson triple (1, 2, 4 ms) of each scheme.
@@ -96,6 +98,7 @@ def test_zoh_order_is_one(run, scheme):
         assert lo <= p <= hi, (scheme, name, p)
 
 
+@pytest.mark.slow
 def test_gauss_seidel_not_worse_than_jacobi(run):
     """At equal step (1 and 2 ms), against the common extrapolated reference.
 
