@@ -140,6 +140,18 @@ def _typed_value(type_: str, text: str, where: str):
         raise CosimError(f"{where}: '{text}' is not a valid {type_} value") from None
 
 
+def _osp(node, query: str):
+    """The element ``query`` in the Open Simulation Platform annotations of ``node`` (the last, if
+    several), or None."""
+    found = None
+    for ann in node.iterfind("ssd:Annotations/ssc:Annotation", NS):
+        if ann.get("type") == OSP_ANNOTATION:
+            el = ann.find(query, NS)
+            if el is not None:
+                found = el
+    return found
+
+
 def _parameter_set(node, component: str, where: str) -> List[ParameterBinding]:
     out = []
     params = node.find("ssv:Parameters", NS)
@@ -192,12 +204,8 @@ def read_ssd(path: Path | str, base_dir: Optional[Path] = None) -> System:
     exp = Experiment()
     de = root.find("ssd:DefaultExperiment", NS)
     if de is not None:
-        step = None
-        for ann in de.iterfind("ssd:Annotations/ssc:Annotation", NS):
-            if ann.get("type") == OSP_ANNOTATION:
-                fs = ann.find("osp:Algorithm/osp:FixedStepAlgorithm", NS)
-                if fs is not None:
-                    step = _float(fs, "baseStepSize", f"{where}: FixedStepAlgorithm")
+        fs = _osp(de, "osp:Algorithm/osp:FixedStepAlgorithm")
+        step = None if fs is None else _float(fs, "baseStepSize", f"{where}: FixedStepAlgorithm")
         exp = Experiment(_float(de, "startTime", where, 0.0), _float(de, "stopTime", where), step)
 
     system = root.find("ssd:System", NS)
@@ -208,12 +216,8 @@ def read_ssd(path: Path | str, base_dir: Optional[Path] = None) -> System:
         name, source = comp.get("name"), comp.get("source")
         if not name or not source:
             raise CosimError(f"{where}: every ssd:Component needs a name and a source")
-        step = None
-        for ann in comp.iterfind("ssd:Annotations/ssc:Annotation", NS):
-            if ann.get("type") == OSP_ANNOTATION:
-                hint = ann.find("osp:StepSizeHint", NS)
-                if hint is not None:
-                    step = _float(hint, "value", f"{where}: component {name}: StepSizeHint")
+        hint = _osp(comp, "osp:StepSizeHint")
+        step = None if hint is None else _float(hint, "value", f"{where}: component {name}: StepSizeHint")
         components.append(Component(name, source, step))
         for pb in comp.iterfind("ssd:ParameterBindings/ssd:ParameterBinding", NS):
             src = pb.get("source")
