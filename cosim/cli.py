@@ -189,8 +189,9 @@ def make_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="hfv-cosim", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    b = sub.add_parser("build", help="build HfvPlant.fmu, GndscController.fmu and VelocityPid.fmu "
-                       "(each with documentation/index.html)")
+    b = sub.add_parser("build", help="build HfvPlant.fmu, GndscController.fmu and VelocityPid.fmu",
+                       description="Build the three FMUs with pythonfmu; each carries documentation/index.html "
+                       "(what it is, its variables, the equations it implements).")
     b.add_argument("--out", default="build/fmus", help="output folder (default build/fmus)")
     b.set_defaults(func=_cmd_build)
 
@@ -210,14 +211,12 @@ def make_parser() -> argparse.ArgumentParser:
     o.add_argument("--quiet", action="store_true", help="no progress bar")
     r.set_defaults(func=_cmd_run)
 
-    e = sub.add_parser("export-ssp", help="write a self-contained .ssp (FMUs, connections, parameter values, "
-                       "default experiment) that other FMI tools open")
+    e = sub.add_parser("export-ssp", help="write a self-contained .ssp that other FMI tools open")
     e.add_argument("output", metavar="OUT.ssp")
     _add_system_options(e, scheme=False)
     e.set_defaults(func=_cmd_export)
 
-    d = sub.add_parser("describe", help="print the variable table of FMUs (name, causality, type, unit, start, "
-                       "description) from their modelDescription",
+    d = sub.add_parser("describe", help="print the FMUs' variable tables from their modelDescription",
                        description="Print each FMU's variables from its modelDescription.xml, as Markdown or CSV.")
     d.add_argument("fmu", nargs="*", metavar="FMU", help="FMU files (default: the three FMUs of this project, "
                    "built into build/fmus first when missing or stale)")

@@ -270,8 +270,7 @@ def run_campaign(cases: List[dict], fmu_dir, stop: float, step: float = 0.01, se
 # ---- command line ------------------------------------------------------------------------------
 def add_subcommand(sub) -> None:
     """Add ``campaign`` to the subparsers of ``hfv-cosim``."""
-    p = sub.add_parser("campaign", help="Monte Carlo over plant perturbations and initial states, grid sweeps over "
-                       "parameters; one summary row per run (CSV, plot); on dask.distributed",
+    p = sub.add_parser("campaign", help="Monte Carlo or grid campaign of closed-loop runs, one summary row each",
                        description="Run many independent closed-loop cases (Monte Carlo draws and/or a grid) on "
                        "a Dask cluster and write one summary row per run. Columns: "
                        + "; ".join(f"{k}: {v}" for k, v in COLUMNS_DOC.items()))

@@ -468,8 +468,7 @@ def _floats(text: str) -> List[float]:
 
 def add_subcommand(sub) -> None:
     """Add ``sensitivity`` to the subparsers of ``hfv-cosim``."""
-    p = sub.add_parser("sensitivity", help="how the results depend on the communication step, the controller's "
-                       "sample time and the plant's dt_max (tables, CSV, log-log plot)",
+    p = sub.add_parser("sensitivity", help="step-size sensitivity over communication, controller and plant steps",
                        description="Run the nominal closed loop over ladders of steps and report, for each step, "
                        "the error of h, V, gamma and delta_e against the finest run (max and RMS over time), the "
                        "observed order (Richardson triple of neighbouring steps), a Richardson estimate of the "
