@@ -64,7 +64,7 @@ def test_every_doc_has_its_runnable_blocks_found():
     assert shorten("hfv-cosim run --stop 30 --set a.b=1  # x") == "hfv-cosim run --stop 2 --set a.b=1  # x"
 
 
-def test_inline_commands_parse():
+def test_inline_commands_parse(capsys):
     """Inline `hfv-cosim ...` spans of the docs are accepted by the command-line parser."""
     spans = []
     for p in DOCS:
@@ -75,8 +75,9 @@ def test_inline_commands_parse():
     for name, span in spans:
         try:
             parser.parse_args(shlex.split(span)[1:])
-        except SystemExit:
-            pytest.fail(f"{name}: `{span}` is not a valid command line")
+        except SystemExit as e:  # --help exits 0; a bad option exits 2
+            if e.code not in (0, None):
+                pytest.fail(f"{name}: `{span}` is not a valid command line")
 
 
 @pytest.mark.slow
