@@ -278,7 +278,8 @@ def run(system: Optional[System | str | Path] = None, settings: Optional[RunSett
         step: Optional[float] = None, fmu_steps: Optional[Mapping[str, float]] = None,
         scheme: Scheme | str = Scheme.DEPENDENCY, order: Optional[Sequence[str]] = None,
         start: Optional[float] = None, stop: Optional[float] = None, output_interval: Optional[float] = None,
-        set: Optional[Mapping[str, object] | Sequence[str]] = None, record: Optional[Sequence[str]] = None,
+        set: Optional[Mapping[str, object] | Sequence[str]] = None,
+        start_values: Optional[Mapping[str, object] | Sequence[str]] = None, record: Optional[Sequence[str]] = None,
         rollback_tol: Optional[float] = None, min_step: Optional[float] = None,
         rollback_strict: bool = False) -> Result:
     """Run a co-simulation and return the recorded result.
@@ -317,9 +318,9 @@ def run(system: Optional[System | str | Path] = None, settings: Optional[RunSett
         Start and stop time [s] (default: the system's default experiment).
     output_interval : float, optional
         Time between recorded rows [s], a whole multiple of ``step``.
-    set : mapping or sequence of str, optional
+    set, start_values : mapping or sequence of str, optional
         Start values, ``{"inst.var": value}`` or ``["inst.var=value", ...]``
-        (:attr:`RunSettings.start_values`).
+        (:attr:`RunSettings.start_values`; ``set`` is the older name, give one of them).
     record : sequence of str, optional
         Recorded columns or patterns (default every output).
     rollback_tol : float, optional
@@ -341,8 +342,11 @@ def run(system: Optional[System | str | Path] = None, settings: Optional[RunSett
     CosimError
         On a setting that does not fit the system (before anything runs) or a failing FMU.
     """
+    if set is not None and start_values is not None:
+        raise CosimError("give either set or start_values, not both")
     keywords = dict(step=step, fmu_steps=fmu_steps, scheme=scheme, order=order, start=start, stop=stop,
-                    output_interval=output_interval, start_values=set, record=record, rollback_tol=rollback_tol,
+                    output_interval=output_interval, start_values=set if set is not None else start_values,
+                    record=record, rollback_tol=rollback_tol,
                     min_step=min_step, rollback_strict=rollback_strict)
     if settings is None:
         settings = RunSettings.from_keywords(**keywords)
