@@ -95,6 +95,13 @@ def varied(rows: Sequence[dict]) -> List[str]:
     return out
 
 
+def _save(plt, fig, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
 def plot_campaign(rows: Sequence[dict], out_dir, title: str = "") -> List[Path]:
     """``campaign.png``: final |e_h| and max settled |e_h| against each varied parameter (bounded runs
     as dots, unbounded as crosses, failed runs as ticks on the axis); ``histograms.png``: final |e_h|,
@@ -136,11 +143,7 @@ def plot_campaign(rows: Sequence[dict], out_dir, title: str = "") -> List[Path]:
                     ax.set_xlabel(p)
         axes[0, 0].legend(fontsize="small", loc="best")
         fig.suptitle(f"Campaign: {len(rows)} runs, {len(rows) - len(ok)} failed{' - ' + title if title else ''}")
-        fig.tight_layout()
-        path = out_dir / "campaign.png"
-        fig.savefig(path, dpi=100)
-        plt.close(fig)
-        written.append(path)
+        written.append(_save(plt, fig, out_dir / "campaign.png"))
     hist = [("e_h_final", "final |e_h| [ft]"), ("e_V_final", "final |e_V| [ft/s]"),
             ("delta_e_peak", "peak |delta_e| [rad]")]
     fig, axes = plt.subplots(1, len(hist), figsize=(11, 3.2), squeeze=False)
@@ -152,11 +155,7 @@ def plot_campaign(rows: Sequence[dict], out_dir, title: str = "") -> List[Path]:
         ax.grid(True, alpha=0.3)
     axes[0, 0].set_ylabel("runs")
     fig.suptitle(f"Completed runs: {len(ok)} of {len(rows)}{' - ' + title if title else ''}")
-    fig.tight_layout()
-    path = out_dir / "histograms.png"
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    written.append(path)
+    written.append(_save(plt, fig, out_dir / "histograms.png"))
     return written
 
 

@@ -13,49 +13,55 @@ from cosim.algorithm import Algorithm, Link, Scheme, count_steps, decimation
 from cosim.errors import CosimError
 
 
-class Integrator:
+class _OneInput:
+    """A plain-Python slave with one input ``u`` and one output, logging every call."""
+
+    def __init__(self, name, out, deps, log=None):
+        self.name, self.u = name, 0.0
+        self.output_names, self.input_names, self.deps = [out], ["u"], [deps]
+        self.steps = []
+        self.log = log if log is not None else []
+
+    def get(self, idx):
+        self.log.append(("get", self.name))
+        return [self.output()]
+
+    def set(self, idx, values):
+        self.log.append(("set", self.name))
+        self.u = values[0]
+
+    def do_step(self, t, h):
+        self.log.append(("step", self.name))
+        self.steps.append((t, h))
+        self.advance(h)
+
+
+class Integrator(_OneInput):
     """x' = u with u held: x += u*h; output x has no direct feedthrough."""
 
     def __init__(self, name, x0=1.0, log=None):
-        self.name, self.x, self.u = name, x0, 0.0
-        self.output_names, self.input_names, self.deps = ["x"], ["u"], [()]
-        self.steps = []
-        self.log = log if log is not None else []
+        super().__init__(name, "x", (), log)
+        self.x = x0
 
-    def get(self, idx):
-        self.log.append(("get", self.name))
-        return [self.x]
+    def output(self):
+        return self.x
 
-    def set(self, idx, values):
-        self.log.append(("set", self.name))
-        self.u = values[0]
-
-    def do_step(self, t, h):
-        self.log.append(("step", self.name))
-        self.steps.append((t, h))
+    def advance(self, h):
         self.x += self.u * h
 
 
-class Gain:
+class Gain(_OneInput):
     """y = k*u, direct feedthrough."""
 
     def __init__(self, name, k, log=None):
-        self.name, self.k, self.u = name, k, 0.0
-        self.output_names, self.input_names, self.deps = ["y"], ["u"], [(0,)]
-        self.steps = []
-        self.log = log if log is not None else []
+        super().__init__(name, "y", (0,), log)
+        self.k = k
 
-    def get(self, idx):
-        self.log.append(("get", self.name))
-        return [self.k * self.u]
+    def output(self):
+        return self.k * self.u
 
-    def set(self, idx, values):
-        self.log.append(("set", self.name))
-        self.u = values[0]
-
-    def do_step(self, t, h):
-        self.log.append(("step", self.name))
-        self.steps.append((t, h))
+    def advance(self, h):
+        pass
 
 
 class Clock:
