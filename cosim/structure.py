@@ -10,7 +10,6 @@ step-size hint) that libcosim reads.
 """
 from __future__ import annotations
 
-import shutil
 import tempfile
 import zipfile
 from dataclasses import dataclass, field, replace
@@ -141,6 +140,18 @@ def _typed_value(type_: str, text: str, where: str):
         raise CosimError(f"{where}: '{text}' is not a valid {type_} value") from None
 
 
+def _osp(node, query: str):
+    """The element ``query`` in the Open Simulation Platform annotations of ``node`` (the last, if
+    several), or None."""
+    found = None
+    for ann in node.iterfind("ssd:Annotations/ssc:Annotation", NS):
+        if ann.get("type") == OSP_ANNOTATION:
+            el = ann.find(query, NS)
+            if el is not None:
+                found = el
+    return found
+
+
 def _parameter_set(node, component: str, where: str) -> List[ParameterBinding]:
     out = []
     params = node.find("ssv:Parameters", NS)
@@ -158,8 +169,26 @@ def _parameter_set(node, component: str, where: str) -> List[ParameterBinding]:
 
 
 def read_ssd(path: Path | str, base_dir: Optional[Path] = None) -> System:
-    """Read ``SystemStructure.ssd``; component sources are taken relative to ``base_dir`` (default:
-    the file's folder)."""
+    """Read an SSP 1.0 ``SystemStructure.ssd``.
+
+    Parameters
+    ----------
+    path : str or Path
+        The ``.ssd`` file.
+    base_dir : Path, optional
+        Folder the component sources are relative to (default: the file's folder).
+
+    Returns
+    -------
+    System
+        Components (with OSP step-size hints), connections, parameter bindings (inline or from
+        ``.ssv`` files) and the default experiment (with the OSP base step).
+
+    Raises
+    ------
+    CosimError
+        A missing or malformed file, naming it and what is wrong.
+    """
     path = Path(path)
     try:
         root = ET.parse(path).getroot()
@@ -175,12 +204,8 @@ def read_ssd(path: Path | str, base_dir: Optional[Path] = None) -> System:
     exp = Experiment()
     de = root.find("ssd:DefaultExperiment", NS)
     if de is not None:
-        step = None
-        for ann in de.iterfind("ssd:Annotations/ssc:Annotation", NS):
-            if ann.get("type") == OSP_ANNOTATION:
-                fs = ann.find("osp:Algorithm/osp:FixedStepAlgorithm", NS)
-                if fs is not None:
-                    step = _float(fs, "baseStepSize", f"{where}: FixedStepAlgorithm")
+        fs = _osp(de, "osp:Algorithm/osp:FixedStepAlgorithm")
+        step = None if fs is None else _float(fs, "baseStepSize", f"{where}: FixedStepAlgorithm")
         exp = Experiment(_float(de, "startTime", where, 0.0), _float(de, "stopTime", where), step)
 
     system = root.find("ssd:System", NS)
@@ -191,12 +216,8 @@ def read_ssd(path: Path | str, base_dir: Optional[Path] = None) -> System:
         name, source = comp.get("name"), comp.get("source")
         if not name or not source:
             raise CosimError(f"{where}: every ssd:Component needs a name and a source")
-        step = None
-        for ann in comp.iterfind("ssd:Annotations/ssc:Annotation", NS):
-            if ann.get("type") == OSP_ANNOTATION:
-                hint = ann.find("osp:StepSizeHint", NS)
-                if hint is not None:
-                    step = _float(hint, "value", f"{where}: component {name}: StepSizeHint")
+        hint = _osp(comp, "osp:StepSizeHint")
+        step = None if hint is None else _float(hint, "value", f"{where}: component {name}: StepSizeHint")
         components.append(Component(name, source, step))
         for pb in comp.iterfind("ssd:ParameterBindings/ssd:ParameterBinding", NS):
             src = pb.get("source")
@@ -226,10 +247,19 @@ def read_ssd(path: Path | str, base_dir: Optional[Path] = None) -> System:
 
 
 def load_system(path: Optional[Path | str] = None) -> Tuple[System, Optional[tempfile.TemporaryDirectory]]:
-    """Read a system from an ``.ssd`` file or an ``.ssp`` archive (default: the shipped system).
+    """Read a system from an ``.ssd`` file or an ``.ssp`` archive.
 
-    Returns the system and, for an ``.ssp``, the temporary folder it was unpacked into (keep a
-    reference to it while the FMUs are in use; it is removed when collected or cleaned up).
+    Parameters
+    ----------
+    path : str or Path, optional
+        The file (default: the shipped ``SystemStructure.ssd``).
+
+    Returns
+    -------
+    system : System
+    tmp : tempfile.TemporaryDirectory or None
+        For an ``.ssp``, the folder it was unpacked into (keep a reference while the FMUs are in
+        use; it is removed when collected or cleaned up); None for an ``.ssd``.
     """
     path = Path(path) if path is not None else DEFAULT_SSD
     if path.suffix.lower() == ".ssp":
@@ -262,7 +292,17 @@ class VariableInfo:
 
 
 def variables(md) -> Dict[str, VariableInfo]:
-    """Variables of an fmpy ModelDescription by name."""
+    """The variables of a model description by name.
+
+    Parameters
+    ----------
+    md : fmpy ModelDescription
+
+    Returns
+    -------
+    dict of str to VariableInfo
+        Value reference, type, causality, variability and start text of each variable.
+    """
     return {v.name: VariableInfo(v.name, v.valueReference, v.type, v.causality, v.variability, v.start)
             for v in md.modelVariables}
 
@@ -270,13 +310,23 @@ def variables(md) -> Dict[str, VariableInfo]:
 def validate(system: System, descriptions: Dict[str, object]) -> None:
     """Check every connection and parameter binding against the FMUs' model descriptions.
 
-    ``descriptions`` maps instance name to an fmpy ModelDescription. Raises :class:`CosimError`
-    naming the component and the variable at the first problem found.
+    Parameters
+    ----------
+    system : System
+    descriptions : dict of str to fmpy ModelDescription
+        The model description of each instance.
+
+    Raises
+    ------
+    CosimError
+        At the first problem found (unknown instance or variable, a connection that does not run
+        from an output to an input of the same Real type, an input driven twice, a bad start
+        value), naming the component and the variable.
     """
     vars_by = {name: variables(md) for name, md in descriptions.items()}
     fed: Dict[Tuple[str, str], Connection] = {}
 
-    def lookup(component, var, role, conn):
+    def lookup(component, var, conn):
         if component not in vars_by:
             raise CosimError(f"connection {conn}: unknown instance '{component}' "
                              f"(the system has {', '.join(vars_by)})")
@@ -286,8 +336,8 @@ def validate(system: System, descriptions: Dict[str, object]) -> None:
         return v
 
     for c in system.connections:
-        a = lookup(c.start_element, c.start_connector, "start", c)
-        b = lookup(c.end_element, c.end_connector, "end", c)
+        a = lookup(c.start_element, c.start_connector, c)
+        b = lookup(c.end_element, c.end_connector, c)
         if a.causality != "output":
             raise CosimError(f"connection {c}: {c.start_element}.{c.start_connector} is "
                              f"{'an' if a.causality[0] in 'aeiou' else 'a'} {a.causality}, "
@@ -315,7 +365,22 @@ def validate(system: System, descriptions: Dict[str, object]) -> None:
 
 def check_binding(p: ParameterBinding, vars_by: Dict[str, Dict[str, VariableInfo]],
                   fed: Dict[Tuple[str, str], Connection]) -> None:
-    """Check a start value: known instance and variable, a parameter or an input, matching type."""
+    """Check one start value.
+
+    Parameters
+    ----------
+    p : ParameterBinding
+    vars_by : dict
+        ``{instance: {variable: VariableInfo}}`` (see :func:`variables`).
+    fed : dict
+        ``{(instance, input): Connection}`` of the connected inputs.
+
+    Raises
+    ------
+    CosimError
+        Unknown instance or variable, not a parameter or input, a connected input, or a type
+        other than the variable's.
+    """
     if p.component not in vars_by:
         raise CosimError(f"{p.component}.{p.variable}: unknown instance '{p.component}' "
                          f"(the system has {', '.join(vars_by)})")
@@ -334,7 +399,25 @@ def check_binding(p: ParameterBinding, vars_by: Dict[str, Dict[str, VariableInfo
 
 
 def binding_from_text(system: System, descriptions: Dict[str, object], assignment: str) -> ParameterBinding:
-    """Parse ``INSTANCE.VAR=VALUE`` into a typed binding, the type taken from the model description."""
+    """Parse ``INSTANCE.VAR=VALUE`` into a typed binding.
+
+    Parameters
+    ----------
+    system : System
+    descriptions : dict of str to fmpy ModelDescription
+    assignment : str
+        ``INSTANCE.VAR=VALUE`` (``true``/``false``/``1``/``0`` for a Boolean).
+
+    Returns
+    -------
+    ParameterBinding
+        The value typed as the model description declares the variable.
+
+    Raises
+    ------
+    CosimError
+        Malformed text, unknown instance or variable, or a value that is not of the variable's type.
+    """
     if "=" not in assignment or "." not in assignment.split("=", 1)[0]:
         raise CosimError(f"--set {assignment}: expected INSTANCE.VAR=VALUE")
     lhs, text = assignment.split("=", 1)
@@ -348,7 +431,8 @@ def binding_from_text(system: System, descriptions: Dict[str, object], assignmen
 
 
 # ---- writing -----------------------------------------------------------------------------------
-def _fmt(value) -> str:
+def format_value(value) -> str:
+    """A start value as SSP / ``--set`` text: ``true``/``false``, ``repr`` of a float, else ``str``."""
     if isinstance(value, bool):
         return "true" if value else "false"
     return repr(value) if isinstance(value, float) else str(value)
@@ -358,9 +442,16 @@ def write_ssd(system: System, path: Path | str, descriptions: Optional[Dict[str,
               sources: Optional[Dict[str, str]] = None) -> None:
     """Write ``system`` as an SSP 1.0 ``SystemStructure.ssd``.
 
-    With ``descriptions`` (instance -> ModelDescription) every component gets connectors for its
-    connected variables, typed from the FMU (libcosim requires a connector for each). ``sources``
-    overrides the component sources (e.g. ``resources/HfvPlant.fmu`` inside an ``.ssp``).
+    Parameters
+    ----------
+    system : System
+    path : str or Path
+        The file written.
+    descriptions : dict of str to fmpy ModelDescription, optional
+        With them every component gets connectors for its connected variables, typed from the
+        FMU (libcosim requires a connector for each).
+    sources : dict of str to str, optional
+        Component sources to write instead (e.g. ``resources/HfvPlant.fmu`` inside an ``.ssp``).
     """
     for prefix, uri in NS.items():
         ET.register_namespace(prefix, uri)
@@ -396,11 +487,11 @@ def write_ssd(system: System, path: Path | str, descriptions: Optional[Dict[str,
             plist = ET.SubElement(ps, _q("ssv:Parameters"))
             for p in bound:
                 pe = ET.SubElement(plist, _q("ssv:Parameter"), {"name": p.variable})
-                ET.SubElement(pe, _q(f"ssv:{p.type}"), {"value": _fmt(p.value)})
+                ET.SubElement(pe, _q(f"ssv:{p.type}"), {"value": format_value(p.value)})
         if comp.step is not None:
             anns = ET.SubElement(el, _q("ssd:Annotations"))
             ann = ET.SubElement(anns, _q("ssc:Annotation"), {"type": OSP_ANNOTATION})
-            ET.SubElement(ann, _q("osp:StepSizeHint"), {"value": _fmt(float(comp.step))})
+            ET.SubElement(ann, _q("osp:StepSizeHint"), {"value": format_value(float(comp.step))})
     if system.connections:
         conns = ET.SubElement(sys_el, _q("ssd:Connections"))
         for c in system.connections:
@@ -408,15 +499,15 @@ def write_ssd(system: System, path: Path | str, descriptions: Optional[Dict[str,
                 "startElement": c.start_element, "startConnector": c.start_connector,
                 "endElement": c.end_element, "endConnector": c.end_connector})
     exp = system.experiment
-    attrs = {"startTime": _fmt(float(exp.start))}
+    attrs = {"startTime": format_value(float(exp.start))}
     if exp.stop is not None:
-        attrs["stopTime"] = _fmt(float(exp.stop))
+        attrs["stopTime"] = format_value(float(exp.stop))
     de = ET.SubElement(root, _q("ssd:DefaultExperiment"), attrs)
     if exp.step is not None:
         anns = ET.SubElement(de, _q("ssd:Annotations"))
         ann = ET.SubElement(anns, _q("ssc:Annotation"), {"type": OSP_ANNOTATION})
         alg = ET.SubElement(ann, _q("osp:Algorithm"))
-        ET.SubElement(alg, _q("osp:FixedStepAlgorithm"), {"baseStepSize": _fmt(float(exp.step))})
+        ET.SubElement(alg, _q("osp:FixedStepAlgorithm"), {"baseStepSize": format_value(float(exp.step))})
     ET.indent(root)
     text = ET.tostring(root, encoding="unicode")
     Path(path).write_text('<?xml version="1.0" encoding="UTF-8"?>\n' + text + "\n", encoding="utf-8")
@@ -424,7 +515,23 @@ def write_ssd(system: System, path: Path | str, descriptions: Optional[Dict[str,
 
 def export_ssp(system: System, out: Path | str, fmu_paths: Dict[str, Path],
                descriptions: Dict[str, object]) -> Path:
-    """Write a self-contained ``.ssp``: ``SystemStructure.ssd`` plus every FMU in ``resources/``."""
+    """Write a self-contained ``.ssp``: ``SystemStructure.ssd`` plus every FMU in ``resources/``.
+
+    Parameters
+    ----------
+    system : System
+    out : str or Path
+        The archive written.
+    fmu_paths : dict of str to Path
+        The FMU file of each instance.
+    descriptions : dict of str to fmpy ModelDescription
+        For the connectors (see :func:`write_ssd`).
+
+    Returns
+    -------
+    Path
+        ``out``.
+    """
     out = Path(out)
     sources = {c.name: f"resources/{Path(fmu_paths[c.name]).name}" for c in system.components}
     with tempfile.TemporaryDirectory(prefix="hfv-cosim-export-") as tmp:
@@ -441,14 +548,28 @@ def export_ssp(system: System, out: Path | str, fmu_paths: Dict[str, Path],
 
 def with_overrides(system: System, parameters: Sequence[ParameterBinding] = (),
                    steps: Optional[Dict[str, float]] = None, experiment: Optional[Experiment] = None) -> System:
-    """A copy of ``system`` with extra start values (later ones win), per-component steps and experiment."""
+    """A copy of ``system`` with extra start values, per-component steps and an experiment.
+
+    Parameters
+    ----------
+    system : System
+    parameters : sequence of ParameterBinding
+        Start values; one for a variable already bound replaces it (later ones win).
+    steps : dict of str to float, optional
+        Communication step of some instances [s]. A step for an instance the system lacks is
+        ignored here: :func:`cosim.algorithm.decimation` refuses it first.
+    experiment : Experiment, optional
+        Replaces the default experiment.
+
+    Returns
+    -------
+    System
+    """
     params = list(system.parameters)
     for p in parameters:
         params = [q for q in params if (q.component, q.variable) != (p.component, p.variable)] + [p]
     comps = list(system.components)
-    for name, step in (steps or {}).items():
-        if name not in system.names():
-            raise CosimError(f"step given for unknown instance '{name}' (the system has {', '.join(system.names())})")
+    for name, step in (steps or {}).items():  # names checked by cosim.algorithm.decimation
         comps = [replace(c, step=step) if c.name == name else c for c in comps]
     return replace(system, components=comps, parameters=params,
                    experiment=experiment if experiment is not None else system.experiment)

@@ -13,20 +13,20 @@ filters (26), (32) by their exact zero-order-hold solutions, the integral of the
 the adaptation laws by one explicit Euler step, the projection (16) by clipping to its bounds.
 
 The controller uses only its measurements (V, h, gamma, theta, q) and nominal constants of the
-model (MODEL.md, gap 5): the density law, S, cbar, m, Iyy and the nominal coefficients that enter
+model (docs/model.md, gap 5): the density law, S, cbar, m, Iyy and the nominal coefficients that enter
 theta_g1, theta_g3, the projection bounds of Wg1, Wg3 and the bounds f_iU.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, fields
-from typing import Callable, Dict, Optional, Tuple
+from typing import Callable, Optional, Tuple
 
 import numpy as np
 
 from ..common import prefilter
 from .rbf import RbfGrid
-from .switching import normalize, smooth_switch
+from .switching import smooth_switch
 from ..hfv_plant.model import PlantParams
 
 INDIRECT, DIRECT = 1, 2
@@ -93,10 +93,10 @@ class GndscParams:
     dir_N3_x2: int = 7
     dir_N3_x3: int = 3
     dir_N3_xdot3d: int = 3
-    # RBF basis (13): widths in grid spacings of the normalized inputs (MODEL.md, gap 3)
+    # RBF basis (13): widths in grid spacings of the normalized inputs (docs/model.md, gap 3)
     rbf_width: float = 1.0
     rbf_prefactor: bool = False     # the 1/(sqrt(2 pi) sigma) factor of (13): off, see README
-    # robust bounds f_iU (MODEL.md, gap 4): nominal magnitudes times a margin
+    # robust bounds f_iU (docs/model.md, gap 4): nominal magnitudes times a margin
     fU_margin: float = 1.5
     Phi_bound: float = 1.0          # largest fuel equivalence ratio assumed in the thrust bound
 
@@ -388,14 +388,42 @@ class Gndsc:
 
 
 def proj(p_hat: float, tau: float, lo: float, hi: float) -> float:
-    """Projection (16): tau inside [lo, hi] or pointing inwards at a bound, else 0."""
+    """The projection operator of (16).
+
+    Parameters
+    ----------
+    p_hat : float
+        The estimate now.
+    tau : float
+        The unprojected adaptation rate.
+    lo, hi : float
+        The bounds of the estimate.
+
+    Returns
+    -------
+    float
+        ``tau`` inside ``(lo, hi)`` or where it points inwards at a bound, else 0.
+    """
     if lo < p_hat < hi or (p_hat <= lo and tau >= 0.0) or (p_hat >= hi and tau <= 0.0):
         return tau
     return 0.0
 
 
 def project(p_hat: float, tau: float, h: float, lo: float, hi: float) -> float:
-    """One Euler step of p_hat' = Proj(tau), kept in [lo, hi] (the sampled form of (16))."""
+    """One Euler step of ``p_hat' = Proj(tau)``, kept in ``[lo, hi]`` (the sampled form of (16)).
+
+    Parameters
+    ----------
+    p_hat, tau, lo, hi : float
+        As in :func:`proj`.
+    h : float
+        Step [s].
+
+    Returns
+    -------
+    float
+        The estimate after the step.
+    """
     return min(max(p_hat + h * proj(p_hat, tau, lo, hi), lo), hi)
 
 

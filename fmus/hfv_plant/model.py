@@ -1,6 +1,6 @@
 """Rigid longitudinal HFV plant: the curve-fit model printed by Xu, Yang and Pan (TNNLS 2015).
 
-Plain maths, no FMI. Equations (1)-(5) of the paper, as fixed in ``shared/MODEL.md``
+Plain maths, no FMI. Equations (1)-(5) of the paper, as fixed in ``docs/model.md``
 (flat earth, thrust line through the centre of gravity for the force equations, ``T sin(alpha)``
 kept in the flight-path equation)::
 
@@ -80,7 +80,7 @@ class PlantCoeffs(NamedTuple):
 
 @dataclass(frozen=True)
 class PlantParams:
-    """Constants of the rigid HFV model (MODEL.md table) and relative model perturbations.
+    """Constants of the rigid HFV model (docs/model.md table) and relative model perturbations.
 
     Parameters
     ----------

@@ -3,7 +3,7 @@ from .. import common  # noqa: F401  (first: checks the run-time requirements wi
 import numpy as np
 
 from ..common.prefilter import step as prefilter_step
-from ..common.slave import Bound, CoSimSlave, POSITIVE, NONNEGATIVE
+from ..common.slave import CoSimSlave, POSITIVE, NONNEGATIVE
 from .pid import PidGains, PidState, advance, output
 
 
