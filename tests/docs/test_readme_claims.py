@@ -1,6 +1,6 @@
 """README claims that had no test, each tested as stated (or the README text corrected).
 
-Maths claims use the in-process loop ``cosim.inprocess.simulate`` (the source maths, bit-identical to
+Maths claims use the in-process loop ``cosim.studies.inprocess.simulate`` (the source maths, bit-identical to
 the FMU run: test_shipped_fmus.py); FMU behaviour claims use the built FMUs; CLI claims invoke the CLI.
 Numbers quoted in the README are rounded to 3 figures; where the quantity is a peak of the indirect
 design's chatter (a sign-like robust term driving two differentiating filters, so rounding-level
@@ -19,7 +19,7 @@ from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
 
-from cosim.inprocess import simulate, with_params
+from cosim.studies.inprocess import simulate, with_params
 from fmus.hfv_plant.model import trim
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -208,7 +208,7 @@ def test_conventional_design_holds_on_the_same_set(fmu_dir, name, design):
     the FMUs: bounded, windows re-entered (measured t_re 14.95-23.03 s indirect, 12.0-12.9 s direct;
     the bound 24 s is the end of the run less one second: the indirect gamma +3 case re-enters late)
     and |e_h(25 s)| below 10 ft (measured 2.2-5.6 ft; 1.8x)."""
-    from cosim.global_claim import case, run_case
+    from cosim.studies.global_claim import case, run_case
     r = run_case(case(name), design, "no switching", stop=25.0, fmu_dir=fmu_dir)["row"]
     assert r["bounded"], r["failure"]
     assert r["t_re"] < 24.0
@@ -217,7 +217,7 @@ def test_conventional_design_holds_on_the_same_set(fmu_dir, name, design):
 
 # ---- the scheme-study table ---------------------------------------------------------------------
 
-# README, "Schemes, and why the default is dependency order" (40 s, python -m cosim.scheme_study):
+# README, "Schemes, and why the default is dependency order" (40 s, python -m cosim.studies.scheme_study):
 # (design, H, metric) -> {scheme: value}
 SCHEME_TABLE = {
     (2, 0.01, "tv_last_10s"): {"dependency": 0.0024, "gauss-seidel": 0.14, "jacobi": 0.14},
@@ -229,11 +229,11 @@ SCHEME_TABLE = {
 
 @pytest.mark.slow
 def test_scheme_study_table(fmu_dir):
-    """Every cell of the README's scheme table from ``cosim.scheme_study.study`` (40 s, H = 10 and
+    """Every cell of the README's scheme table from ``cosim.studies.scheme_study.study`` (40 s, H = 10 and
     20 ms, both designs, the three schemes; ~20 s). The README gives 2 figures, so 5 % (rounding of
     "0.14" is up to 4 %); measured e.g. 0.00235 / 0.139 / 0.142, -0.238 / -1.020 / -1.009 ft,
     0.962 / 4.04 / 27.1 rad, 1.36 / 14.1 / 13.0 ft."""
-    from cosim.scheme_study import study
+    from cosim.studies.scheme_study import study
     got = {(r["design"], r["h"], r["scheme"]): r for r in study(40.0, str(fmu_dir), steps=(0.01, 0.02))}
     assert all(r["ok"] for r in got.values())
     for (design, h, metric), cells in SCHEME_TABLE.items():
@@ -295,7 +295,7 @@ def test_actuator_limits(fmu_dir, design, name, holds):
     tumbles. Measured: |alpha| passes 90 deg at 7.5 s (indirect nominal), 6.5 s (direct gamma +3),
     4.5 s (direct q +3); the direct nominal and q -3 runs hold (t_re 12.1 s, e_h(60 s) 0.019 ft).
     10 s runs for the tumbles (about 1.3x the latest measured), 25 s for the holding cases."""
-    from cosim.global_claim import case, run_case
+    from cosim.studies.global_claim import case, run_case
     r = run_case(case(name), design, "switching + limits", stop=25.0 if holds else 10.0, fmu_dir=fmu_dir)["row"]
     if holds:
         assert r["bounded"] and r["t_re"] < 14.0 and abs(r["e_h"]) < 10.0, r
@@ -304,7 +304,7 @@ def test_actuator_limits(fmu_dir, design, name, holds):
 
 
 def _x0(name):
-    from cosim.global_claim import case
+    from cosim.studies.global_claim import case
     c = case(name)
     return (7850.0, 86000.0, c.theta0 - c.gamma0, c.gamma0, c.q0)
 
@@ -339,7 +339,7 @@ def test_first_pitch_command_figures_of_the_divergence_analysis():
     m1 = 0): x2c(0) ~ 1.03 rad, of which f1U/g1 adds 0.14 rad (measured 1.0302 and 0.1338: the
     quotes' rounding, 0.005 and 0.01); g1_hat ~ 0.067 1/s (from x2c without f1U: (k1 |x1t| +
     gammadot_d)/x2c = 0.0670); direct: x2c = -k1 x1t = 0.48 rad exactly (k1 = 20)."""
-    from cosim.global_claim import case
+    from cosim.studies.global_claim import case
     from fmus.gndsc_controller.gndsc import Gndsc, GndscParams, Measurement
     c = case("gamma -3")
     y = Measurement(7850.0, 86000.0, c.gamma0, c.theta0, 0.0, 87000.0)

@@ -10,7 +10,7 @@ to be sure of what runs:
   it must show the tampered numbers, also in the test process: each FMU imports only its own bundle,
   under a name unique to its build.
 
-The comparisons are against the source maths (``fmus.hfv_plant.model``, ``cosim.inprocess``), so they
+The comparisons are against the source maths (``fmus.hfv_plant.model``, ``cosim.studies.inprocess``), so they
 compare the shipped FMU with the source, not the source with itself.
 """
 import json
@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.inprocess import simulate, with_params
+from cosim.studies.inprocess import simulate, with_params
 from fmus.hfv_plant.model import PlantParams, integrate
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -172,7 +172,7 @@ def test_tampered_fmu_in_the_test_process(fmu_dir, tmp_path):
 @pytest.mark.parametrize("design", [1, 2], ids=["indirect", "direct"])
 def test_shipped_closed_loop_equals_inprocess_maths(fmu_dir, tmp_path, design):
     """The three shipped FMUs in a fresh process (plain fmpy loop, 20 s, H = 10 ms) against
-    ``cosim.inprocess.simulate`` on the source maths: identical bit for bit (README: "(a) and (b)
+    ``cosim.studies.inprocess.simulate`` on the source maths: identical bit for bit (README: "(a) and (b)
     trajectories are identical bit for bit"; same operations, same order, same platform).
     20 s covers the switching transient (m1, m3 < 1) and the adaptation."""
     n = 2000
@@ -188,7 +188,7 @@ def test_shipped_closed_loop_equals_inprocess_maths(fmu_dir, tmp_path, design):
 @pytest.mark.parametrize("design", [1, 2], ids=["indirect", "direct"])
 def test_master_equals_inprocess_bit_for_bit(fmu_dir, design):
     """README, Performance: "(a) and (b) trajectories are identical bit for bit": ``cosim.run`` (the
-    fmpy master on the built FMUs) against ``cosim.inprocess.simulate``, 20 s at H = 10 ms.
+    fmpy master on the built FMUs) against ``cosim.studies.inprocess.simulate``, 20 s at H = 10 ms.
     Exact equality: any change of operation order in either shows here."""
     import cosim
     T = 20.0

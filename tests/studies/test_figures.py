@@ -7,9 +7,9 @@ replaced for the test) so that the Line2D / scatter data can be compared with th
 import numpy as np
 import pytest
 
-from cosim import campaign as C
+from cosim.studies import campaign_report as C
 from cosim.cli import main
-from cosim.plots import FIGURES
+from cosim.studies.plots import FIGURES
 from cosim.recorder import read_csv
 
 
@@ -30,7 +30,7 @@ def figures(monkeypatch):
 @pytest.mark.parametrize("design", ["indirect", "direct"])
 def test_run_figures_plot_the_csv(capsys, fmu_dir, tmp_path, figures, design):
     """`hfv-cosim run --plots`: every curve of every figure is its CSV column (times the figure's
-    scale, e.g. rad -> deg) against the CSV time, with the label of cosim.plots.FIGURES; a panel of
+    scale, e.g. rad -> deg) against the CSV time, with the label of cosim.studies.plots.FIGURES; a panel of
     the other design's estimates (all zero) is left out."""
     out = tmp_path / "r.csv"
     rc = main(["run", "--fmus", str(fmu_dir), "--design", design, "--stop", "2", "--out", str(out),

@@ -1,6 +1,6 @@
 """The neural network's share: adaptation on against frozen, both designs, nominal and +-20 %.
 
-In-process loop (``cosim.inprocess.simulate``: the source maths, bit-identical to the FMU run, see
+In-process loop (``cosim.studies.inprocess.simulate``: the source maths, bit-identical to the FMU run, see
 test_shipped_fmus.py), 60 s at H = 10 ms. "Frozen" sets the adaptation gains to 1e-12 (the laws'
 parameters must stay > 0): indirect ``ind_Gamma_f = ind_gamma_g = 1e-12``, direct
 ``dir_Gamma = dir_rho = 1e-12``; the weights then stay below 1e-11 and the estimates at their start
@@ -15,7 +15,7 @@ import math
 import numpy as np
 import pytest
 
-from cosim.inprocess import simulate, with_params
+from cosim.studies.inprocess import simulate, with_params
 from fmus.gndsc_controller.gndsc import Gndsc, Measurement
 from fmus.hfv_plant.model import PlantParams, integrate
 from fmus.common import prefilter
