@@ -190,12 +190,13 @@ def test_fmu_error_from_a_bad_parameter_exit_1(capsys, fmu_dir, tmp_path):
 
 
 def test_failed_run_prints_its_error_last_and_no_summary(capsys, fmu_dir, tmp_path):
-    """A run that fails at t = 0 has nothing to summarize: stdout stays empty, the error is the last line."""
-    rc, out, err = run_cli(capsys, "run", "--fmus", str(fmu_dir), "--stop", "0.1", "--set", "pid.T_f=-1",
+    """A run that fails at t = 0 has nothing to summarize: stdout stays empty, the error is the last line.
+    (r_i1 > r_i2 is within each variable's declared range: the FMU refuses it at its first doStep.)"""
+    rc, out, err = run_cli(capsys, "run", "--fmus", str(fmu_dir), "--stop", "0.1", "--set", "gndsc.r_i1=2",
                            "--out", str(tmp_path / "x.csv"))
     assert rc == 1
     assert out == ""
-    assert err.strip().splitlines()[-1].startswith("hfv-cosim run: error: pid (VelocityPid.fmu)")
+    assert err.strip().splitlines()[-1].startswith("hfv-cosim run: error: gndsc (GndscController.fmu)")
 
 
 def test_help_lists_every_command_with_its_purpose(capsys):
