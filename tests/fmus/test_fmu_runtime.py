@@ -208,8 +208,7 @@ def test_two_builds_side_by_side(fmu_dir, tmp_path):
     h = [float(x) for x in re.search(r"^H (.*)$", r.stdout, re.M).group(1).split()]
     assert h == [86000.0, 90000.0, 86000.0]
     mods = re.search(r"^MODS (.*)$", r.stdout, re.M).group(1).split()
-    packages = sorted([_package(fmu_dir / "HfvPlant.fmu"), _package(other)])
-    assert len(mods) == 2 and all(m.startswith(p + "_") for m, p in zip(mods, packages)), (mods, packages)
+    assert mods == sorted([_package(fmu_dir / "HfvPlant.fmu"), _package(other)])
 
 
 _SOURCE_IMPORTED = """

@@ -89,7 +89,7 @@ def test_campaign_figures_plot_the_csv(capsys, fmu_dir, tmp_path, figures):
 def test_sensitivity_figure_plots_the_ladder(fmu_dir, tmp_path, figures):
     """The sensitivity plot: each ladder's curve is (step in ms, max error) of its non-reference rows,
     the numbers written to the CSV."""
-    from cosim import sensitivity as S
+    from cosim.studies import sensitivity as S
     lads = S.sensitivity("direct", fmu_dir=fmu_dir, steps=[0.005, 0.01, 0.02], stop=1.0, kinds=["communication"])
     S.plot(lads, tmp_path / "s.png")
     (fig,) = figures()
