@@ -1,4 +1,4 @@
-"""Command line: ``hfv-cosim build|run|export-ssp``.
+"""Command line: ``hfv-cosim build|run|export-ssp|sensitivity|campaign|doctor``.
 
 ``hfv-cosim run`` with no arguments runs the paper's nominal scenario (indirect design, 100 s,
 +1000 ft altitude and +400 ft/s velocity steps) and prints a short summary.
@@ -185,6 +185,9 @@ def make_parser() -> argparse.ArgumentParser:
 
     from cosim.campaign import add_subcommand as _add_campaign
     _add_campaign(sub)
+
+    from cosim.doctor import add_subcommand as _add_doctor
+    _add_doctor(sub)
     return p
 
 
