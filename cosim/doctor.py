@@ -140,9 +140,9 @@ def libpython(info: dict) -> Optional[Path]:
 def embedded_imports(info: dict, modules: Sequence[str], pythonpath: Sequence[str]) -> dict:
     """Import ``modules`` as an interpreter embedded from ``info``'s libpython would: its base
     installation, plus ``pythonpath`` in front of any PYTHONPATH already set."""
-    exe = info["base_executable"]
-    if not Path(exe).is_file():
-        exe = str(Path(info["base_prefix"]) / "bin" / f"python{info['version'][0]}.{info['version'][1]}")
+    exe = str(Path(info["base_prefix"]) / "bin" / f"python{info['version'][0]}.{info['version'][1]}")
+    if not Path(exe).is_file():  # sys._base_executable is the venv's own python on some versions (3.8)
+        exe = info["base_executable"]
     env = dict(os.environ)
     env.pop("PYTHONHOME", None)
     env.pop("VIRTUAL_ENV", None)
