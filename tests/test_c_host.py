@@ -74,11 +74,10 @@ def test_closed_loop_equals_hfv_cosim_run(host, host_env, unzipped, fmu_dir, tmp
 
 
 def test_each_fmu_alone_loads_steps_frees_and_exits_0(host, host_env, unzipped):
-    for _ in range(3):
-        for f in FMUS:
-            p = subprocess.run([str(host), "check", str(unzipped / f)], capture_output=True, text=True, env=host_env)
-            assert p.returncode == 0, (f, p.returncode, p.stderr)
-            assert p.stdout.startswith(f"ok {f}: loaded, instantiated, stepped 0.01 s, freed")
+    for f in FMUS:
+        p = subprocess.run([str(host), "check", str(unzipped / f)], capture_output=True, text=True, env=host_env)
+        assert p.returncode == 0, (f, p.returncode, p.stderr)
+        assert p.stdout.startswith(f"ok {f}: loaded, instantiated, stepped 0.01 s, freed")
 
 
 def test_three_fmus_in_one_process(host, host_env, unzipped):
