@@ -19,10 +19,11 @@
  * temporary folder that is removed at the end).
  *
  * pythonfmu's binaries do not link libpython: run this program with
- *   LD_PRELOAD=<libdir>/libpython3.X.so   (and PYTHONPATH to numpy when it is not in that
- * Python's own site-packages); see docs/use_in_other_tools.md.
+ *   LD_PRELOAD=<libdir>/libpython3.X.so   (and PYTHONPATH to numpy and the other modules the FMUs
+ * import when they are not in that Python's base installation); see docs/use_in_other_tools.md
+ * (`hfv-cosim doctor` prints both lines).
  *
- * Build: cc -O2 -std=c99 -I hosts/c/fmi2 -o fmi2_host hosts/c/fmi2_host.c -ldl
+ * Build: cc -O2 -std=c99 -I hosts/c/fmi2 -o fmi2_host hosts/c/fmi2_host.c -ldl -lm
  * The variables are looked up by name in each modelDescription.xml.
  */
 #define _XOPEN_SOURCE 700
@@ -74,6 +75,7 @@ typedef struct {
 } Fmu;
 
 static int verbose = 0;
+static const char *status_names[] = {"ok", "warning", "discard", "error", "fatal", "pending"};
 
 static Fmu *opened[80]; /* for removing extracted folders on every way out */
 static int nopened = 0;
@@ -105,10 +107,9 @@ static void die(const char *fmt, ...) {
 /* pythonfmu passes the finished message (no format arguments): print it as it is */
 static void logger(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status status,
                    fmi2String category, fmi2String message, ...) {
-    static const char *names[] = {"ok", "warning", "discard", "error", "fatal", "pending"};
     (void)env;
     if (status == fmi2OK && !verbose) return;
-    fprintf(stderr, "[%s] %s (%s): %s\n", (unsigned)status < 6 ? names[status] : "?",
+    fprintf(stderr, "[%s] %s (%s): %s\n", (unsigned)status < 6 ? status_names[status] : "?",
             instance ? instance : "?", category ? category : "", message ? message : "");
 }
 
@@ -132,19 +133,16 @@ static char *read_file(const char *path) {
 static int attribute(const char *tag, const char *end, const char *attr, char *out, size_t size) {
     char key[64];
     snprintf(key, sizeof key, " %s=\"", attr);
-    for (const char *p = tag; p < end; ) {
-        const char *hit = strstr(p, key);
-        if (!hit || hit >= end) return 0;
-        const char *v = hit + strlen(key);
-        const char *q = strchr(v, '"');
-        if (!q || q > end) return 0;
-        size_t n = (size_t)(q - v);
-        if (n >= size) n = size - 1;
-        memcpy(out, v, n);
-        out[n] = 0;
-        return 1;
-    }
-    return 0;
+    const char *hit = strstr(tag, key);
+    if (!hit || hit >= end) return 0;
+    const char *v = hit + strlen(key);
+    const char *q = strchr(v, '"');
+    if (!q || q > end) return 0;
+    size_t n = (size_t)(q - v);
+    if (n >= size) n = size - 1;
+    memcpy(out, v, n);
+    out[n] = 0;
+    return 1;
 }
 
 static void read_model_description(Fmu *m) {
@@ -244,8 +242,6 @@ static void open_fmu(Fmu *m, const char *inst, const char *where) {
     LOAD(doStep, "fmi2DoStep");
 #undef LOAD
 }
-
-static const char *status_names[] = {"ok", "warning", "discard", "error", "fatal", "pending"};
 
 static void check(const Fmu *m, fmi2Status st, const char *what, double t) {
     if (st > fmi2Warning)
