@@ -229,6 +229,9 @@ def make_parser() -> argparse.ArgumentParser:
 
     from cosim.studies.campaign import add_subcommand as _add_campaign
     _add_campaign(sub)
+
+    from cosim.doctor import add_subcommand as _add_doctor
+    _add_doctor(sub)
     return p
 
 
