@@ -84,8 +84,8 @@ def release_py_state(resources, model):
     nothing to release. Only when the interpreter's main thread is the process's main thread: then
     the keeper's worker thread has already ended (it starts Python only if nobody else did) and
     destroying it just joins that thread. Where pythonfmu started Python itself (a C host), its
-    worker holds the interpreter until exit and is left alone."""
-    if not sys.platform.startswith("linux") or threading.main_thread().native_id != os.getpid():
+    worker holds the interpreter until exit: see :func:`_hold_py_state`."""
+    if not sys.platform.startswith("linux"):
         return
     import ctypes
 
@@ -95,8 +95,59 @@ def release_py_state(resources, model):
         finalize = binary.finalizePythonInterpreter
     except (OSError, AttributeError):
         return
-    finalize.restype = None
-    finalize()
+    if threading.main_thread().native_id == os.getpid():
+        finalize.restype = None
+        finalize()
+    else:
+        _hold_py_state(path, ctypes.cast(finalize, ctypes.c_void_p).value)
+
+
+_HELD = set()  # load addresses of the binaries whose PyState keeper already has its extra count
+
+
+def _hold_py_state(path, finalize_address):
+    """Where pythonfmu started Python itself (a host without Python), add one use count to the
+    binary's static ``pyState``: the first of its two releases at exit then only drops that count
+    and the second one (in ``finalizePythonInterpreter``) ends the interpreter as pythonfmu means
+    to, instead of writing into freed memory. The address comes from the binary's ELF symbol table
+    (the variable is file-local); anything unexpected leaves the binary as it is."""
+    import ctypes
+    import struct
+
+    try:
+        with open(path, "rb") as f:
+            elf = f.read()
+        if elf[:4] != b"\x7fELF" or elf[4] != 2 or elf[5] != 1:  # ELF64, little endian
+            return
+        shoff, = struct.unpack_from("<Q", elf, 0x28)
+        shentsize, shnum = struct.unpack_from("<HH", elf, 0x3A)
+        sections = [struct.unpack_from("<IIQQQQIIQQ", elf, shoff + k * shentsize) for k in range(shnum)]
+        values = {}
+        for sh in sections:
+            if sh[1] != 2:  # SHT_SYMTAB
+                continue
+            strtab = sections[sh[6]]
+            for k in range(sh[5] // sh[9]):
+                name, _, _, _, value, _ = struct.unpack_from("<IBBHQQ", elf, sh[4] + k * sh[9])
+                start = strtab[4] + name
+                text = elf[start:elf.index(b"\0", start)]
+                if text in (b"finalizePythonInterpreter", b"_ZN12_GLOBAL__N_17pyStateE"):
+                    values[text] = value
+        if len(values) != 2:
+            return
+        base = finalize_address - values[b"finalizePythonInterpreter"]
+        if base in _HELD:
+            return
+        control = ctypes.c_void_p.from_address(base + values[b"_ZN12_GLOBAL__N_17pyStateE"] + 8).value
+        if not control:
+            return
+        use_count = ctypes.c_int.from_address(control + 8)  # after the control block's vtable pointer
+        if use_count.value != 1:
+            return
+        use_count.value += 1  # under the GIL; nothing else holds this pointer
+        _HELD.add(base)
+    except (OSError, ValueError, struct.error):
+        return
 
 
 class ENTRY_CLASS(Fmi2Slave):

@@ -81,17 +81,16 @@ static Fmu *opened[80]; /* for removing extracted folders on every way out */
 static int nopened = 0;
 static void remove_extracted(Fmu *m);
 
-/* End the process without running the exit handlers of the loaded libraries. pythonfmu 0.7.0's
- * binary destroys its static `pyState` (a std::shared_ptr) with the C++ static destructors and then
- * assigns to it again in its ELF destructor `finalizePythonInterpreter`: a write into freed heap
- * memory at every normal exit (valgrind: "Invalid read ... in finalizePythonInterpreter, 8 bytes
- * inside a block of size 128 free'd"), and dlclose cannot unload the binary first (it has
- * STB_GNU_UNIQUE symbols). The heap corruption aborted a normal exit in most runs. By this point
- * every instance was terminated and freed and every file written and flushed. */
+/* End the process: remove the extracted folders, flush, exit normally (the loaded libraries' exit
+ * handlers run). pythonfmu 0.7.0's binary releases its static `pyState` (a std::shared_ptr) twice at
+ * exit, as a C++ static and again in its ELF destructor `finalizePythonInterpreter`; the FMUs
+ * compensate for that themselves (fmus/common/entry_template.py), so a plain exit is clean.
+ * FMI2_HOST_QUICK_EXIT=1 ends with _exit instead, without those handlers. */
 static void finish(int status) {
     for (int i = 0; i < nopened; i++) remove_extracted(opened[i]);
     fflush(NULL);
-    _exit(status);
+    if (getenv("FMI2_HOST_QUICK_EXIT")) _exit(status);
+    exit(status);
 }
 
 static void die(const char *fmt, ...) {
