@@ -34,7 +34,7 @@ import pytest
 
 from cosim import doctor
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 CACHE = ROOT / "build" / "other-pythons"
 FMUS = ("HfvPlant", "GndscController", "VelocityPid")
 FMPY = "fmpy==0.3.32"
