@@ -73,6 +73,18 @@ PARAMETERS = {
     "rbf_prefactor": (None, "apply the 1/(sqrt(2 pi) sigma) factor of (13) to the RBF basis", None),
     "fU_margin": ("1", "margin on the nominal-model bounds f_1U, f_3U (Assumption 3)", POSITIVE),
     "Phi_bound": ("1", "largest Phi assumed in the thrust part of f_3U", NONNEGATIVE),
+    # beyond the paper (issue 15): every option off by default; variant = 1 switches on the set
+    "variant": (None, "0: the paper's laws; 1: practical variant (the options below left at their off "
+                "values take the practical values of the design)", Bound(0, 1)),
+    "bl_tau": ("s", "boundary layer of the robust terms: linear gain 1/bl_tau inside it (0: off)", NONNEGATIVE),
+    "gamma_d_max": ("rad", "smooth cap of gamma_d, integral of (7) held beyond it (0: off)", NONNEGATIVE),
+    "x2c_band_lo": ("rad", "band of x2c - gamma, lower end (off when not below x2c_band_hi)", None),
+    "x2c_band_hi": ("rad", "band of x2c - gamma, upper end", None),
+    "x3c_max": ("rad/s", "cap of |x3c| (0: off)", NONNEGATIVE),
+    "de_limits": (None, "clip delta_e to [de_min, de_max]; integral, NN weights, Wg and vartheta held "
+                  "while clipped (anti-windup)", None),
+    "de_min": ("rad", "lower elevator limit of de_limits", None),
+    "de_max": ("rad", "upper elevator limit of de_limits", None),
 }
 
 INPUTS = ("V", "h", "gamma", "theta", "q")

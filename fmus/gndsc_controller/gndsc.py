@@ -19,7 +19,7 @@ theta_g1, theta_g3, the projection bounds of Wg1, Wg3 and the bounds f_iU.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from typing import Callable, Dict, Optional, Tuple
 
 import numpy as np
@@ -99,6 +99,16 @@ class GndscParams:
     # robust bounds f_iU (MODEL.md, gap 4): nominal magnitudes times a margin
     fU_margin: float = 1.5
     Phi_bound: float = 1.0          # largest fuel equivalence ratio assumed in the thrust bound
+    # ---- beyond the paper (issue 15): options for a real actuator, every one off by default ----
+    variant: int = 0                # 0: the paper's laws; 1: the practical set (PRACTICAL)
+    bl_tau: float = 0.0             # s: boundary layer of the robust terms (0: off, the paper's tanh)
+    gamma_d_max: float = 0.0        # rad: smooth cap of gamma_d (0: off)
+    x2c_band_lo: float = 0.0        # rad: band of x2c - x1 (a commanded alpha), used when lo < hi
+    x2c_band_hi: float = 0.0        # rad
+    x3c_max: float = 0.0            # rad/s: cap of |x3c| (0: off)
+    de_limits: bool = False         # clip delta_e to [de_min, de_max] with anti-windup
+    de_min: float = -0.5236         # rad
+    de_max: float = 0.5236          # rad
 
     def problems(self) -> list:
         """Impossible combinations, each naming the variables and the expected relation."""
@@ -113,7 +123,35 @@ class GndscParams:
                 out.append(f"parameters {w}_lo = {lo}, {w}_hi = {hi}: expected {w}_lo < {w}_hi")
         if not self.Wg_lo < self.Wg_hi:
             out.append(f"parameters Wg_lo = {self.Wg_lo}, Wg_hi = {self.Wg_hi}: expected Wg_lo < Wg_hi")
+        if self.variant not in (0, 1):
+            out.append(f"parameter variant = {self.variant}: expected 0 (paper) or 1 (practical)")
+        for n in ("bl_tau", "gamma_d_max", "x3c_max"):
+            if getattr(self, n) < 0.0:
+                out.append(f"parameter {n} = {getattr(self, n)}: expected >= 0 (0: off)")
+        if self.x2c_band_lo > self.x2c_band_hi:
+            out.append(f"parameters x2c_band_lo = {self.x2c_band_lo}, x2c_band_hi = {self.x2c_band_hi}: "
+                       "expected x2c_band_lo <= x2c_band_hi (equal: off)")
+        if not self.de_min < self.de_max:
+            out.append(f"parameters de_min = {self.de_min}, de_max = {self.de_max}: expected de_min < de_max")
         return out
+
+    def resolved(self) -> "GndscParams":
+        """The parameters in effect: with ``variant = 1`` every option left at its off value takes
+        the practical value of :data:`PRACTICAL` for the design; a value set explicitly is kept."""
+        if self.variant != 1:
+            return self
+        off = GndscParams()
+        chosen = {k: v for k, v in PRACTICAL[self.design].items() if getattr(self, k) == getattr(off, k)}
+        return replace(self, **chosen)
+
+
+#: The practical set (``variant = 1``) per design; beyond the paper, see README "Practical variant".
+PRACTICAL = {
+    INDIRECT: dict(bl_tau=0.1, gamma_d_max=0.03, x2c_band_lo=0.0, x2c_band_hi=0.10, x3c_max=0.1,
+                   de_limits=True),
+    DIRECT: dict(bl_tau=0.1, gamma_d_max=0.03, x2c_band_lo=-0.06, x2c_band_hi=0.04, x3c_max=0.1,
+                 de_limits=True),
+}
 
 
 @dataclass
@@ -154,6 +192,9 @@ class Evaluation:
     dWg3: float = 0.0
     dth1: float = 0.0
     dth3: float = 0.0
+    # practical variant: True while a limit holds the integral of (7) or the adaptation laws
+    freeze_int: bool = False
+    freeze_adapt: bool = False
 
 
 class Gndsc:
@@ -170,6 +211,10 @@ class Gndsc:
     def __init__(self, params: GndscParams, plant: Optional[PlantParams] = None,
                  switch: Callable[[float], float] = None):
         self.p = params
+        self.opt = params.resolved()  # options beyond the paper in effect (all off: the paper's laws)
+        o = self.opt
+        self.practical = bool(o.bl_tau > 0.0 or o.gamma_d_max > 0.0 or o.x2c_band_lo < o.x2c_band_hi
+                              or o.x3c_max > 0.0 or o.de_limits)
         self.plant = plant or PlantParams()
         self.B = switch or (lambda x: smooth_switch(x, params.r_i1, params.r_i2, params.spread, params.b_order))
         pp = self.plant
@@ -258,6 +303,8 @@ class Gndsc:
         return s
 
     def evaluate(self, s: np.ndarray, y: Measurement) -> Evaluation:
+        if self.practical:
+            return self._evaluate_practical(s, y)
         # The laws below are those of f1U, f3U, thrust_bound, qbar, m and normalize, inlined with the
         # parameter-only factors precomputed (_constants): the same operations in the same order.
         p, c = self.p, self._c
@@ -354,6 +401,132 @@ class Gndsc:
         return Evaluation(u, h_r, e_h, gamma_d, gammadot_d, x1t, x2c, x2t, x3c, x3t, xdot2d, xdot3d,
                           m1, m3, u1N, u3N, u1r, u3r, dw1, dw3, dWg1, dWg3, dth1, dth3)
 
+    def _evaluate_practical(self, s: np.ndarray, y: Measurement) -> Evaluation:
+        """The laws of :meth:`evaluate` with the options beyond the paper (issue 15). Each change is
+        marked BEYOND THE PAPER; with every option off the result equals :meth:`evaluate`'s.
+
+        * boundary layer (robust terms): ``tanh(x~ f_U / w)`` becomes ``tanh(x~ / (f_U bl_tau))`` when
+          that is wider, i.e. ``w_eff = max(w, f_U^2 bl_tau)``: inside the layer the robust term is a
+          linear gain ``1/bl_tau`` instead of a near-sign function (sliding-mode boundary layer,
+          Slotine & Li, Applied Nonlinear Control, 1991, sec. 7.3);
+        * ``gamma_d = gamma_max tanh(gamma_d,raw / gamma_max)`` and its derivative by the chain rule;
+          the integral of (7) holds while ``|gamma_d,raw| > gamma_max`` (conditional integration);
+        * ``x2c`` clipped to ``x1 + [x2c_band_lo, x2c_band_hi]`` and ``|x3c| <= x3c_max``: saturated
+          virtual controls ahead of the DSC filters (command filtering: Farrell, Polycarpou, Sharma,
+          Dong, IEEE TAC 54(6), 2009; saturated DSC: Swaroop, Hedrick, Yip, Gerdes, IEEE TAC 45(10), 2000);
+        * ``delta_e`` clipped to ``[de_min, de_max]``; while it is clipped the integral of (7), the NN
+          weights and the ``Wg`` / ``vartheta`` estimates hold (anti-windup by conditional
+          integration / stopped adaptation: Astrom & Hagglund, Advanced PID Control, 2006, sec. 3.5;
+          Farrell et al. 2009).
+        """
+        p, c, o = self.p, self._c, self.opt
+        k1, k2, k3 = self.k
+        h_r, hdot_r, hddot_r, int_e_h, x2d, x3d, Wg1, Wg3, th1_hat, th3_hat = s[:self.W].tolist()
+        V, h = y.V, y.h
+        qbar = c["half_rho0"] * math.exp(-(h - c["h0_ref"]) / c["hs"]) * V * V
+        qS = qbar * c["S"]
+        e_h = h - h_r
+        gamma_d = (c["neg_kh"] * e_h - c["ki"] * int_e_h + hdot_r) / V
+        gammadot_d = (c["neg_ki"] * e_h - c["kh"] * (V * math.sin(y.gamma) - hdot_r) + hddot_r) / V
+        freeze_int = False
+        if o.gamma_d_max > 0.0:  # BEYOND THE PAPER: smooth cap of gamma_d
+            gm = o.gamma_d_max
+            tg = math.tanh(gamma_d / gm)
+            freeze_int = abs(gamma_d) > gm
+            gamma_d, gammadot_d = gm * tg, (1.0 - tg * tg) * gammadot_d
+        x1, x2, x3 = y.gamma, y.theta, y.q
+        (w1s, w1d), (w2s, w2d), (w3s, w3d), (w4s, w4d), (w5s, w5d) = c["win"]
+        xb1 = (2.0 * x1 - w1s) / w1d
+        xb2 = (2.0 * x2 - w2s) / w2d
+        xb3 = (2.0 * x3 - w3s) / w3d
+        x1t = x1 - gamma_d
+        n1 = self.nn1.size
+        w1 = s[self.W:self.W + n1]
+        w3 = s[self.W + n1:]
+        alpha = x2 - x1
+        m_ = c["m"]
+        f1U = c["margin"] * (qS * (c["abs_CL_0"] + c["abs_CL_a"] * abs(x1)) / (m_ * V) + c["g"] / V)
+        a = abs(alpha)
+        tb = c["tb3"] * a ** 3 + c["tb2"] * a ** 2 + c["tb1"] * a + c["tb0"]
+        m0 = qS * c["cbar"] * (c["abs_CM_a2"] * a * a + c["abs_CM_a"] * a + c["abs_CM_0"])
+        f3U = c["margin"] * (c["abs_zT"] * tb + m0) / c["Iyy"]
+        B = self.B if p.switching else None
+        tanh = math.tanh
+        tau = o.bl_tau
+        band = o.x2c_band_lo < o.x2c_band_hi
+
+        def w_eff(w, f):  # BEYOND THE PAPER: boundary layer of the robust terms
+            return max(w, f * f * tau) if tau > 0.0 else w
+
+        def x2c_sat(x2c):  # BEYOND THE PAPER: band of the virtual control x2c
+            return min(max(x2c, x1 + o.x2c_band_lo), x1 + o.x2c_band_hi) if band else x2c
+
+        def x3c_sat(x3c):  # BEYOND THE PAPER: cap of the virtual control x3c
+            return min(max(x3c, -o.x3c_max), o.x3c_max) if o.x3c_max > 0.0 else x3c
+
+        if p.design == INDIRECT:
+            m1 = 1.0 * B(xb1) if B else 1.0
+            th1 = self.nn1([xb1])
+            u1N = float(w1 @ th1)
+            u1r = f1U * tanh(x1t * f1U / w_eff(p.w1, f1U))
+            theta_g1 = qS / V
+            g1_hat = Wg1 * theta_g1
+            x2c = x2c_sat((-k1 * x1t + gammadot_d - m1 * u1N - (1.0 - m1) * u1r) / g1_hat)
+            dw1 = p.ind_Gamma_f * (th1 * (x1t * m1) - p.ind_delta_f * w1)
+            dWg1 = p.ind_gamma_g * (theta_g1 * x1t * x2c - p.ind_delta_g * Wg1)
+            xdot2d = (x2c - x2d) / p.alpha2
+            x2t = x2 - x2d
+            x3c = x3c_sat(-k2 * x2t + xdot2d)
+            xdot3d = (x3c - x3d) / p.alpha3
+            x3t = x3 - x3d
+            m3 = 1.0 * B(xb1) * B(xb2) * B(xb3) if B else 1.0
+            th3 = self.nn3([xb1, xb2, xb3])
+            u3N = float(w3 @ th3)
+            u3r = f3U * tanh(x3t * f3U / w_eff(p.w3, f3U))
+            theta_g3 = qS
+            g3_hat = Wg3 * theta_g3
+            u = (-k3 * x3t + xdot3d - m3 * u3N - (1.0 - m3) * u3r) / g3_hat
+            dw3 = p.ind_Gamma_f * (th3 * (x3t * m3) - p.ind_delta_f * w3)
+            dWg3 = p.ind_gamma_g * (theta_g3 * x3t * u - p.ind_delta_g * Wg3)
+            dth1 = dth3 = 0.0
+        else:
+            xb1d = (2.0 * gammadot_d - w4s) / w4d
+            m1 = 1.0 * B(xb1) * B(xb1d) if B else 1.0
+            th1 = self.nn1([xb1, xb1d])
+            u1N = float(w1 @ th1)
+            H1 = f1U + abs(gammadot_d)
+            chi1 = H1 * x1t
+            t1 = tanh(chi1 / w_eff(p.w1, H1))
+            u1r = th1_hat * H1 * t1
+            x2c = x2c_sat(-k1 * x1t - m1 * u1N - (1.0 - m1) * u1r)
+            dw1 = p.dir_Gamma * (th1 * (m1 * x1t) - p.dir_delta_f * w1)
+            dth1 = p.dir_rho * ((1.0 - m1) * chi1 * t1 - p.dir_delta * th1_hat)
+            xdot2d = (x2c - x2d) / p.alpha2
+            x2t = x2 - x2d
+            x3c = x3c_sat(-k2 * x2t + xdot2d - x1t)
+            xdot3d = (x3c - x3d) / p.alpha3
+            x3t = x3 - x3d
+            xb3d = (2.0 * xdot3d - w5s) / w5d
+            m3 = 1.0 * B(xb1) * B(xb2) * B(xb3) * B(xb3d) if B else 1.0
+            th3 = self.nn3([xb1, xb2, xb3, xb3d])
+            u3N = float(w3 @ th3)
+            H3 = f3U + abs(xdot3d)
+            chi3 = H3 * x3t
+            t3 = tanh(chi3 / w_eff(p.w3, H3))
+            u3r = th3_hat * H3 * t3
+            u = k3 * x3t + x2t - m3 * u3N + (1.0 - m3) * u3r
+            dw3 = -p.dir_Gamma * (th3 * (m3 * x3t) + p.dir_delta_f * w3)
+            dth3 = p.dir_rho * ((1.0 - m3) * chi3 * t3 - p.dir_delta * th3_hat)
+            dWg1 = dWg3 = 0.0
+
+        freeze_adapt = False
+        if o.de_limits:  # BEYOND THE PAPER: actuator limits inside the controller, with anti-windup
+            freeze_adapt = not (o.de_min <= u <= o.de_max)
+            u = min(max(u, o.de_min), o.de_max)
+        return Evaluation(u, h_r, e_h, gamma_d, gammadot_d, x1t, x2c, x2t, x3c, x3t, xdot2d, xdot3d,
+                          m1, m3, u1N, u3N, u1r, u3r, dw1, dw3, dWg1, dWg3, dth1, dth3,
+                          freeze_int or freeze_adapt, freeze_adapt)
+
     def advance(self, s: np.ndarray, ev: Evaluation, y: Measurement, h: float) -> np.ndarray:
         """State after one sample time h with the measurement y held."""
         p = self.p
@@ -367,6 +540,8 @@ class Gndsc:
         _, _, _, int_e_h, x2d, x3d, Wg1, Wg3, th1_hat, th3_hat = s[:self.W].tolist()
         n = s.copy()
         n[self.R] = Ad @ s[self.R] + Bd * y.h_cmd  # prefilter.step
+        if ev.freeze_int or ev.freeze_adapt:  # BEYOND THE PAPER: anti-windup of the practical variant
+            return self._advance_frozen(n, s, ev, h, e2, e3)
         if p.design == INDIRECT:
             Wg1 = project(Wg1, ev.dWg1, h, *self.Wg1_bounds)
             Wg3 = project(Wg3, ev.dWg3, h, *self.Wg3_bounds)
@@ -378,6 +553,27 @@ class Gndsc:
         n1 = self.nn1.size
         n[self.W:self.W + n1] += h * ev.dw1
         n[self.W + n1:] += h * ev.dw3
+        return n
+
+    def _advance_frozen(self, n, s, ev, h, e2, e3) -> np.ndarray:
+        """:meth:`advance` while a limit is active: the DSC filters move; the integral of (7) holds
+        (``freeze_int``) and so do the NN weights and the Wg / vartheta estimates (``freeze_adapt``)."""
+        p = self.p
+        _, _, _, int_e_h, x2d, x3d, Wg1, Wg3, th1_hat, th3_hat = s[:self.W].tolist()
+        if not ev.freeze_int:
+            int_e_h = int_e_h + h * ev.e_h
+        if not ev.freeze_adapt:
+            if p.design == INDIRECT:
+                Wg1 = project(Wg1, ev.dWg1, h, *self.Wg1_bounds)
+                Wg3 = project(Wg3, ev.dWg3, h, *self.Wg3_bounds)
+            else:
+                th1_hat = th1_hat + h * ev.dth1
+                th3_hat = th3_hat + h * ev.dth3
+            n1 = self.nn1.size
+            n[self.W:self.W + n1] += h * ev.dw1
+            n[self.W + n1:] += h * ev.dw3
+        n[self.IH:self.W] = (int_e_h, ev.x2c + (x2d - ev.x2c) * e2, ev.x3c + (x3d - ev.x3c) * e3,
+                             Wg1, Wg3, th1_hat, th3_hat)
         return n
 
     def norms(self, s: np.ndarray) -> Tuple[float, float]:
