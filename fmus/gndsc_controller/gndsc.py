@@ -136,20 +136,20 @@ class GndscParams:
         return out
 
     def resolved(self) -> "GndscParams":
-        """The parameters in effect: with ``variant = 1`` every option left at its off value takes
-        the practical value of :data:`PRACTICAL` for the design; a value set explicitly is kept."""
+        """The parameters in effect: with ``variant = 1`` the options take the practical values of
+        :data:`PRACTICAL` for the design (the individual option parameters are then ignored; to tune
+        them, keep ``variant = 0`` and set each one)."""
         if self.variant != 1:
             return self
-        off = GndscParams()
-        chosen = {k: v for k, v in PRACTICAL[self.design].items() if getattr(self, k) == getattr(off, k)}
-        return replace(self, **chosen)
+        return replace(self, **PRACTICAL[self.design])
 
 
 #: The practical set (``variant = 1``) per design; beyond the paper, see README "Practical variant".
 PRACTICAL = {
-    INDIRECT: dict(bl_tau=0.1, gamma_d_max=0.03, x2c_band_lo=0.0, x2c_band_hi=0.10, x3c_max=0.1,
+    INDIRECT: dict(bl_tau=0.5, gamma_d_max=0.02, x2c_band_lo=0.0, x2c_band_hi=0.085, x3c_max=0.12,
                    de_limits=True),
-    DIRECT: dict(bl_tau=0.1, gamma_d_max=0.03, x2c_band_lo=-0.06, x2c_band_hi=0.04, x3c_max=0.1,
+    # the direct design's x2c carries no trim alpha (x2 settles about 0.05 rad above x2d): band offset
+    DIRECT: dict(bl_tau=0.1, gamma_d_max=0.02, x2c_band_lo=-0.06, x2c_band_hi=0.04, x3c_max=0.1,
                  de_limits=True),
 }
 
