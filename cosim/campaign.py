@@ -712,6 +712,8 @@ def add_subcommand(sub) -> None:
     p.add_argument("--grid", action="append", metavar="INSTANCE.VAR=LO:HI:N|V1,V2,...",
                    help="grid axis (repeatable; cartesian product): N points from LO to HI, or a list")
     p.add_argument("--set", action="append", metavar="INSTANCE.VAR=VALUE", help="value for every run (repeatable)")
+    p.add_argument("--practical", action="store_true", help="beyond the paper: every run with gndsc.variant = 1, "
+                   "pid.limits = true, pid.Phi_max = 1.0, plant.limits = true (--set values still win)")
     p.add_argument("--stop", type=float, default=100.0, metavar="T", help="stop time [s] (default 100)")
     p.add_argument("--step", type=float, default=0.01, metavar="H", help="communication step [s] (default 0.01)")
     p.add_argument("--settle", type=float, metavar="T",
@@ -735,6 +737,10 @@ def command(args) -> int:
     prog = "hfv-cosim campaign"
     try:
         fixed = dict(parse_set(s) for s in (args.set or []))
+        if getattr(args, "practical", False):
+            from cosim.execution import PRACTICAL_SETTINGS
+
+            fixed = {**PRACTICAL_SETTINGS, **fixed}
         if args.design is not None:
             if "gndsc.design" in fixed:
                 raise CosimError("--design and --set gndsc.design: give one of them")

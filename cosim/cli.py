@@ -49,7 +49,8 @@ def _execution(args):
                      output_interval=getattr(args, "output_interval", None), set=sets or None,
                      record=getattr(args, "record", None), build="stale",
                      rollback_tol=getattr(args, "rollback_tol", None), min_step=getattr(args, "min_step", None),
-                     rollback_strict=getattr(args, "rollback_strict", False))
+                     rollback_strict=getattr(args, "rollback_strict", False),
+                     practical=getattr(args, "practical", False))
 
 
 def _cmd_run(args) -> int:
@@ -100,7 +101,8 @@ def _design_label(ex) -> str:
         return ex.system.name
     design = {1: "indirect", 2: "direct"}.get(p.get(("gndsc", "design"), 1), str(p.get(("gndsc", "design"))))
     sw = p.get(("gndsc", "switching"), True)
-    return f"{design} design{'' if sw else ', no switching'}"
+    practical = ", practical variant" if p.get(("gndsc", "variant"), 0) == 1 else ""
+    return f"{design} design{'' if sw else ', no switching'}{practical}"
 
 
 def _cmd_export(args) -> int:
@@ -130,6 +132,8 @@ def _add_system_options(p: argparse.ArgumentParser, scheme: bool = True) -> None
     g.add_argument("--design", choices=("indirect", "direct"), help="GNDSC design: gndsc.design = 1 | 2 "
                    "(default: the system's, indirect)")
     g.add_argument("--no-switching", action="store_true", help="gndsc.switching = false (NN always on)")
+    g.add_argument("--practical", action="store_true", help="beyond the paper: gndsc.variant = 1 (practical "
+                   "set), pid.limits = true with pid.Phi_max = 1.0, plant.limits = true (--set values still win)")
     g.add_argument("--set", action="append", metavar="INSTANCE.VAR=VALUE",
                    help="start value of a parameter or an unconnected input (repeatable)")
     g.add_argument("--step", type=float, metavar="H", help="base communication step [s] (default 0.01)")

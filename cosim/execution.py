@@ -327,7 +327,7 @@ class Execution:
                  set: Optional[Mapping[str, object] | Sequence[str]] = None,
                  record: Optional[Sequence[str]] = None, build: bool | str = True,
                  rollback_tol: Optional[float] = None, min_step: Optional[float] = None,
-                 rollback_strict: bool = False):
+                 rollback_strict: bool = False, practical: bool = False):
         self._tmp = None
         if isinstance(system, System):
             sysobj, sys_path = system, None
@@ -353,6 +353,9 @@ class Execution:
 
         # start values: --set text ("inst.var=value") or a mapping {"inst.var": value}
         extra: List[ParameterBinding] = []
+        if practical:  # the practical variant (issue 15); values given in ``set`` still win
+            extra += [binding_from_text(sysobj, self.descriptions, f"{k}={_text(v)}")
+                      for k, v in PRACTICAL_SETTINGS.items()]
         if set:
             items = set.items() if isinstance(set, Mapping) else [(a, None) for a in set]
             for key, value in items:
@@ -549,6 +552,11 @@ class Execution:
             self._tmp = None
 
 
+#: ``practical=True`` / ``hfv-cosim run --practical``: the GNDSC practical set, the PID limited to
+#: Phi <= 1.0 with anti-windup and the plant's actuator limits on (beyond the paper, issue 15).
+PRACTICAL_SETTINGS = {"gndsc.variant": 1, "pid.limits": True, "pid.Phi_max": 1.0, "plant.limits": True}
+
+
 def _text(value) -> str:
     if isinstance(value, bool):
         return "true" if value else "false"
@@ -575,7 +583,8 @@ def run(system: Optional[System | str | Path] = None, *, out=None, keep: bool = 
         ``rollback_tol`` (step-doubling error estimate with FMU-state rollback, see
         :class:`cosim.algorithm.Rollback`; uniform steps only), ``min_step`` (step / 2**k, k >= 1;
         default step / 16), ``rollback_strict`` (an estimate above the tolerance at the minimum step
-        is an error instead of taking minimum steps). ``result.stats["rollback"]`` holds
+        is an error instead of taking minimum steps), ``practical`` (True: the start values of
+        :data:`PRACTICAL_SETTINGS` first, then ``set``). ``result.stats["rollback"]`` holds
         ``rejected``, ``estimates``, ``smallest_step``, ``steps_by_size`` and ``base_estimates``.
     """
     ex = Execution(system, **settings)

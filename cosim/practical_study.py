@@ -1,0 +1,323 @@
+"""Paper laws vs practical variant (issue 15): the target cases through the FMUs and the master.
+
+Every run goes through ``cosim.run`` with the plant's actuator limits on (|delta_e| <= 30 deg,
+Phi in [0, 1.5]). "paper" is the paper's laws (``gndsc.variant = 0``, PID without limits);
+"practical" is ``cosim.run(practical=True)`` (``gndsc.variant = 1``, PID limited to Phi <= 1.0
+with anti-windup). Per run: bounded (reaches the stop time, |alpha| < 90 deg), windows re-entered,
+final e_h and e_V, peak |delta_e| (commanded), total variation of delta_e (sum of |delta_e(k+1) -
+delta_e(k)|, rad), and whether the case's target holds.
+
+Targets (issue 15): nominal 100 s: |delta_e| <= 30 deg throughout, |e_h(T)| <= 0.1 ft,
+|e_V(T)| <= 0.5 ft/s; recovery (60 s): bounded, windows re-entered, |e_h(T)| <= 5 ft; gamma0 = -0.05,
+-0.08: bounded for 90 s, |e_h(90 s)| <= 5 ft.
+
+:func:`pitch_rate_bound` is the physical bound: the largest nose-up q0 from which the plant alone,
+with the elevator held at full nose-down from t = 0, brings q back below 0 before alpha leaves the
+trimmable range (any controller with 30 deg of elevator can do no better).
+
+Run ``python -m cosim.practical_study --out docs/practical`` (``--jobs 2``; ``--quick`` for the
+nominal and recovery cases only).
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Dict, List, Optional, Sequence
+
+import numpy as np
+
+DEG = math.pi / 180.0
+THETA0 = 3.5 * DEG
+DE_MAX = 0.5236                   # rad: the plant's elevator limit
+EH_NOMINAL, EV_NOMINAL = 0.1, 0.5   # ft, ft/s: nominal targets
+EH_RECOVERY = 5.0                 # ft: recovery targets
+TUMBLE = math.pi / 2
+TRIM_PHI = 0.162                  # trim Phi at the initial flight condition (fmus.hfv_plant.model.trim)
+
+
+@dataclasses.dataclass(frozen=True)
+class Case:
+    name: str
+    gamma0: float = 0.0
+    q0: float = 0.0
+    stop: float = 60.0
+    kind: str = "recovery"        # "nominal" | "recovery" | "long"
+    theta0: float = THETA0
+
+    def settings(self) -> Dict[str, float]:
+        return {"plant.alpha0": self.theta0 - self.gamma0, "plant.gamma0": self.gamma0, "plant.q0": self.q0}
+
+
+NOMINAL = Case("nominal", stop=100.0, kind="nominal")
+RECOVERY = [Case("gamma0 = -0.024", -0.024), Case("gamma0 = -0.04", -0.04),
+            Case("gamma0 = -0.03, q0 = -0.3", -0.03, -0.3), Case("q0 = +0.15", q0=0.15),
+            Case("q0 = -0.4", q0=-0.4)]
+LONG = [Case("gamma0 = -0.05", -0.05, stop=90.0, kind="long"), Case("gamma0 = -0.08", -0.08, stop=90.0, kind="long")]
+DESIGNS = {"indirect": 1, "direct": 2}
+VARIANTS = ("paper", "practical")
+#: the bands and caps moved by +-20 % in the robustness runs
+MOVED = ("bl_tau", "gamma_d_max", "x2c_band", "x3c_max")
+
+
+def run_one(case: Case, design: str, variant: str, step: float = 0.01, fmu_dir=None,
+            options: Optional[Dict[str, object]] = None, keep_series: bool = False) -> Dict[str, object]:
+    """One run through the FMUs and the master; the report row (and the series if asked)."""
+    import cosim
+    from cosim.errors import CosimError
+    from cosim.global_claim import reentry_time
+    from cosim.recorder import MemoryRecorder
+
+    settings = {"gndsc.design": DESIGNS[design], "plant.limits": True, **case.settings()}
+    practical = variant == "practical"
+    if options:  # explicit options: variant 0 with the options set one by one (robustness runs)
+        settings.update({f"gndsc.{k}": v for k, v in options.items()})
+        settings.update({"pid.limits": True, "pid.Phi_max": 1.0})
+        practical = False
+    rec = MemoryRecorder()
+    rec.wants_all = True
+    failure = None
+    kw = {"fmu_dir": str(fmu_dir)} if fmu_dir is not None else {}
+    try:
+        cosim.run(step=step, stop=case.stop, set=settings, observers=[rec], keep=False, practical=practical, **kw)
+    except CosimError as e:
+        failure = str(e)
+    data = rec.arrays()
+    cols = {n: data[:, 1 + i] for i, n in enumerate(rec.columns)}
+    t = data[:, 0]
+    n = len(t)
+    completed = failure is None and n > 0 and abs(t[-1] - case.stop) < 0.5 * step
+    peak_alpha = float(np.max(np.abs(cols["plant.alpha"]))) if n else math.nan
+    bounded = bool(completed and np.all(np.isfinite(data)) and peak_alpha < TUMBLE)
+    t_re = reentry_time(t, cols["plant.gamma"], cols["plant.theta"], cols["plant.q"]) if bounded else math.inf
+    de = cols["gndsc.delta_e"] if n else np.zeros(1)
+    e_h = float(cols["plant.h"][-1] - cols["gndsc.h_r"][-1]) if n else math.nan
+    e_V = float(cols["pid.V_r"][-1] - cols["plant.V"][-1]) if n else math.nan
+    peak_de = float(np.max(np.abs(de)))
+    if case.kind == "nominal":
+        target = bool(bounded and peak_de <= DE_MAX + 1e-12 and abs(e_h) <= EH_NOMINAL and abs(e_V) <= EV_NOMINAL)
+    elif case.kind == "long":
+        target = bool(bounded and abs(e_h) <= EH_RECOVERY)
+    else:
+        target = bool(bounded and math.isfinite(t_re) and abs(e_h) <= EH_RECOVERY)
+    row = dict(case=case.name, design=design, variant=variant, step=step, stop=case.stop,
+               gamma0=case.gamma0, q0=case.q0, bounded=bounded, target=target, t_re=t_re, e_h=e_h, e_V=e_V,
+               peak_de_deg=peak_de / DEG, tv_de=float(np.sum(np.abs(np.diff(de)))),
+               min_h_loss=float(case_h0() - np.min(cols["plant.h"])) if n else math.nan,
+               peak_alpha_deg=peak_alpha / DEG, t_end=float(t[-1]) if n else 0.0,
+               options=json.dumps(options) if options else "")
+    out = {"row": row}
+    if keep_series:
+        out["series"] = {"t": t, "delta_e": de, "h": cols["plant.h"], "h_r": cols["gndsc.h_r"]}
+    return out
+
+
+def case_h0() -> float:
+    return 86000.0
+
+
+def moved_options(design: str, name: str, factor: float) -> Dict[str, object]:
+    """The practical set of the design with one band or cap scaled by ``factor``."""
+    from fmus.gndsc_controller.gndsc import PRACTICAL
+
+    o = dict(PRACTICAL[DESIGNS[design]])
+    if name == "x2c_band":  # the band scaled about its centre-independent ends: both ends times factor
+        o["x2c_band_lo"] *= factor
+        o["x2c_band_hi"] *= factor
+    else:
+        o[name] *= factor
+    return o
+
+
+def pitch_rate_bound(Phi: float, gamma0: float = 0.0, H: float = 0.01, T: float = 20.0, tol: float = 1e-3) -> float:
+    """Largest nose-up q0 [rad/s] from which full nose-down elevator (+30 deg) held from t = 0, with
+    Phi held, stops the pitch-up: q returns below 0 while alpha is still below the trimmable alpha at
+    full elevator (where the nose-down moment runs out) - found by bisection on the plant model alone."""
+    from fmus.hfv_plant.model import PlantParams, integrate
+
+    coeffs = PlantParams().coefficients()
+    a_max = max_trim_alpha(Phi)
+
+    def recovers(q0: float) -> bool:
+        x = (7850.0, 86000.0, THETA0 - gamma0, gamma0, q0)
+        for _ in range(int(round(T / H))):
+            x = integrate(x, DE_MAX, Phi, H, 0.005, coeffs)
+            if x[2] > a_max:
+                return False
+            if x[4] <= 0.0:
+                return True
+        return False
+
+    lo, hi = 0.0, 2.0
+    if not recovers(lo):
+        return 0.0
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if recovers(mid) else (lo, mid)
+    return lo
+
+
+def max_trim_alpha(Phi: float) -> float:
+    """Largest alpha whose pitch moment full nose-down elevator still cancels: Myy(alpha, +30 deg, Phi)
+    = 0 on the initial flight condition (V = 7850 ft/s, h = 86000 ft), by bisection."""
+    from fmus.hfv_plant.model import PlantParams, forces
+
+    c = PlantParams().coefficients()
+
+    def M(a):
+        return forces(7850.0, 86000.0, a, DE_MAX, Phi, c)[3]
+
+    lo, hi = 0.0, 0.5
+    if M(lo) * M(hi) > 0:
+        return math.nan
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if M(lo) * M(mid) <= 0 else (mid, hi)
+    return 0.5 * (lo + hi)
+
+
+def _job(a):
+    case, design, variant, step, fmu_dir, options = a
+    return run_one(case, design, variant, step, fmu_dir, options)["row"]
+
+
+def run_jobs(todo, jobs: int = 1) -> List[Dict[str, object]]:
+    if jobs > 1:
+        from multiprocessing import Pool
+
+        with Pool(jobs) as pool:
+            return pool.map(_job, todo)
+    return [_job(a) for a in todo]
+
+
+def _f(v, nd=2) -> str:
+    if isinstance(v, bool):
+        return "yes" if v else "**no**"
+    if isinstance(v, float):
+        if math.isnan(v):
+            return "-"
+        if math.isinf(v):
+            return "never"
+        return f"{v:.{nd}f}" if abs(v) < 1e5 else f"{v:.2e}"
+    return str(v)
+
+
+def cell(r) -> str:
+    if not r["bounded"]:
+        return f"**tumbles / diverges** at {r['t_end']:.1f} s"
+    return (f"{'**meets**' if r['target'] else 'misses'}: e_h {_f(r['e_h'])} ft, t_re {_f(r['t_re'], 1)} s, "
+            f"peak {_f(r['peak_de_deg'], 1)} deg, TV {_f(r['tv_de'])} rad")
+
+
+def table(rows, title: str) -> List[str]:
+    out = [f"#### {title}", "", "| case | design | paper laws | practical variant |", "|---|---|---|---|"]
+    for name in dict.fromkeys(r["case"] for r in rows):
+        for d in DESIGNS:
+            cs = {r["variant"]: r for r in rows if r["case"] == name and r["design"] == d}
+            if not cs:
+                continue
+            out.append(f"| {name} | {d} | " + " | ".join(cell(cs[v]) if v in cs else "" for v in VARIANTS) + " |")
+    return out + [""]
+
+
+def robustness_table(rows) -> List[str]:
+    out = ["| design | moved | factor | " + " | ".join(c.name for c in [NOMINAL] + RECOVERY + LONG) + " |",
+           "|---|---|---|" + "---|" * (1 + len(RECOVERY) + len(LONG))]
+    keys = dict.fromkeys((r["design"], r["moved"], r["factor"]) for r in rows)
+    for d, m, f in keys:
+        cells = []
+        for c in [NOMINAL] + RECOVERY + LONG:
+            r = next((r for r in rows if (r["design"], r["moved"], r["factor"], r["case"]) == (d, m, f, c.name)), None)
+            cells.append("" if r is None else ("meets" if r["target"] else
+                                               ("**misses**" if r["bounded"] else "**tumbles**")))
+        out.append(f"| {d} | {m} | {f:g} | " + " | ".join(cells) + " |")
+    return out + [""]
+
+
+def figure(out_dir: Path, design: str, case: Case = NOMINAL, fmu_dir=None) -> Path:
+    """Elevator and altitude of both variants on one plot (limits on)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    for variant, style in (("paper", "-"), ("practical", "-")):
+        s = run_one(case, design, variant, fmu_dir=fmu_dir, keep_series=True)["series"]
+        a1.plot(s["t"], np.clip(s["delta_e"], -2, 2) / DEG, style, label=f"{variant} (commanded, clipped at +-115 deg in the plot)"
+                if variant == "paper" else variant, lw=0.8)
+        a2.plot(s["t"], s["h"], style, label=variant, lw=1.0)
+    a2.plot(s["t"], s["h_r"], "k--", lw=0.8, label="h_r")
+    for y in (-30, 30):
+        a1.axhline(y, color="grey", lw=0.5, ls=":")
+    a1.set_ylabel("delta_e [deg]")
+    a1.legend(fontsize=8)
+    a2.set_ylabel("h [ft]")
+    a2.set_xlabel("t [s]")
+    a2.set_ylim(85000, 87600)
+    a2.legend(fontsize=8)
+    fig.suptitle(f"{design} design, {case.name}, plant actuator limits on, H = 10 ms")
+    fig.tight_layout()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    path = out_dir / f"paper_vs_practical_{design}_{case.name.replace(' ', '').replace('=', '').replace(',', '_')}.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m cosim.practical_study", description=__doc__.split("\n")[0])
+    ap.add_argument("--out", default="docs/practical", help="folder for practical_study.md, the CSV rows and figures")
+    ap.add_argument("--jobs", type=int, default=1)
+    ap.add_argument("--fmus", default=None)
+    ap.add_argument("--quick", action="store_true", help="nominal and recovery cases at 10 ms only")
+    a = ap.parse_args(argv)
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    md = ["# Paper laws vs practical variant (generated)", "",
+          "Generated by `python -m cosim.practical_study`; see `docs/results.md`. Plant actuator limits on in "
+          "every run; `paper`: gndsc.variant = 0, PID unlimited; `practical`: `cosim.run(practical=True)`.", ""]
+    bound = {P: pitch_rate_bound(P) for P in (TRIM_PHI, 0.5, 1.0, 1.5)}
+    md += ["#### Physical pitch-rate bound (full nose-down elevator from t = 0, Phi held)", "",
+           "| Phi | largest trimmable alpha at +30 deg [rad] | largest recoverable nose-up q0 [rad/s] |", "|---|---|---|"]
+    md += [f"| {P:.3g} | {max_trim_alpha(P):.3f} | {b:.3f} |" for P, b in bound.items()] + [""]
+    cases10 = [NOMINAL] + RECOVERY + ([] if a.quick else LONG)
+    todo = [(c, d, v, 0.01, a.fmus, None) for c in cases10 for d in DESIGNS for v in VARIANTS]
+    rows = run_jobs(todo, a.jobs)
+    md += table(rows, "H = 10 ms")
+    all_rows = list(rows)
+    if not a.quick:
+        todo = [(c, d, "practical", 0.02, a.fmus, None) for c in [NOMINAL] + RECOVERY for d in DESIGNS]
+        r20 = run_jobs(todo, a.jobs)
+        md += table(r20, "H = 20 ms (practical variant only; margin)")
+        all_rows += r20
+        todo, tags = [], []
+        for d in DESIGNS:
+            for m in MOVED:
+                for f in (0.8, 1.2):
+                    for c in [NOMINAL] + RECOVERY + LONG:
+                        todo.append((c, d, "practical", 0.01, a.fmus, moved_options(d, m, f)))
+                        tags.append((m, f))
+        rr = run_jobs(todo, a.jobs)
+        for r, (m, f) in zip(rr, tags):
+            r["moved"], r["factor"] = m, f
+        md += ["#### Robustness: each band / cap of the practical set moved by -20 % / +20 % (H = 10 ms)", ""]
+        md += robustness_table(rr)
+        all_rows += rr
+    keys = list(dict.fromkeys(k for r in all_rows for k in r))
+    with open(out / "practical_study.csv", "w", encoding="utf-8") as f:
+        f.write(",".join(keys) + "\n")
+        for r in all_rows:
+            f.write(",".join(str(r.get(k, "")).replace(",", ";") for k in keys) + "\n")
+    (out / "practical_study.md").write_text("\n".join(md) + "\n", encoding="utf-8")
+    for d in DESIGNS:
+        print(figure(out, d, NOMINAL, a.fmus), file=sys.stderr)
+    print(figure(out, "indirect", RECOVERY[1], a.fmus), file=sys.stderr)
+    print("\n".join(md))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
