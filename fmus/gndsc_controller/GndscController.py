@@ -75,7 +75,8 @@ PARAMETERS = {
     "Phi_bound": ("1", "largest Phi assumed in the thrust part of f_3U", NONNEGATIVE),
     # beyond the paper (issue 15): every option off by default; variant = 1 switches on the set
     "variant": (None, "0: the paper's laws (with the options below, each off by default); 1: the "
-                "practical set of the design (the options below are then ignored)", Bound(0, 1)),
+                "practical set of the design (the options below, and ind_k1 or dir_k3, then take the values of "
+                "gndsc.PRACTICAL)", Bound(0, 1)),
     "bl_tau": ("s", "boundary layer of the robust terms: linear gain 1/bl_tau inside it (0: off)", NONNEGATIVE),
     "gamma_d_max": ("rad", "smooth cap of gamma_d, integral of (7) held beyond it (0: off)", NONNEGATIVE),
     "x2c_band_lo": ("rad", "band of x2c - gamma, lower end (off when not below x2c_band_hi)", None),

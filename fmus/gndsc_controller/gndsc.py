@@ -136,9 +136,9 @@ class GndscParams:
         return out
 
     def resolved(self) -> "GndscParams":
-        """The parameters in effect: with ``variant = 1`` the options take the practical values of
-        :data:`PRACTICAL` for the design (the individual option parameters are then ignored; to tune
-        them, keep ``variant = 0`` and set each one)."""
+        """The parameters in effect: with ``variant = 1`` the options (and the one gain each set
+        changes) take the practical values of :data:`PRACTICAL` for the design; the values given to
+        those parameters are then ignored (to tune them, keep ``variant = 0`` and set each one)."""
         if self.variant != 1:
             return self
         return replace(self, **PRACTICAL[self.design])
@@ -146,11 +146,15 @@ class GndscParams:
 
 #: The practical set (``variant = 1``) per design; beyond the paper, see README "Practical variant".
 PRACTICAL = {
-    INDIRECT: dict(bl_tau=0.5, gamma_d_max=0.02, x2c_band_lo=0.0, x2c_band_hi=0.085, x3c_max=0.12,
-                   de_limits=True),
-    # the direct design's x2c carries no trim alpha (x2 settles about 0.05 rad above x2d): band offset
-    DIRECT: dict(bl_tau=0.1, gamma_d_max=0.02, x2c_band_lo=-0.06, x2c_band_hi=0.04, x3c_max=0.1,
-                 de_limits=True),
+    # ind_k1 2 -> 1.25: x2c has a gain k1/g1 of about 15 rad per rad of flight-path error, which
+    # turns the x2c band into a relay
+    INDIRECT: dict(bl_tau=0.5, gamma_d_max=0.015, x2c_band_lo=0.0, x2c_band_hi=0.08, x3c_max=0.12,
+                   de_limits=True, ind_k1=1.25),
+    # the direct design's x2c carries no trim alpha (x2 settles about 0.05 rad above x2d): band
+    # offset; dir_k3 5 -> 20: outside the windows its delta_e has no trim term (NN off, vartheta3
+    # near 0), so the pitch-rate loop must hold the unstable airframe by its own gain
+    DIRECT: dict(bl_tau=0.1, gamma_d_max=0.015, x2c_band_lo=-0.06, x2c_band_hi=0.055, x3c_max=0.1,
+                 de_limits=True, dir_k3=20.0),
 }
 
 
@@ -210,8 +214,8 @@ class Gndsc:
 
     def __init__(self, params: GndscParams, plant: Optional[PlantParams] = None,
                  switch: Callable[[float], float] = None):
-        self.p = params
-        self.opt = params.resolved()  # options beyond the paper in effect (all off: the paper's laws)
+        params = params.resolved()  # variant 1: the practical set in effect (variant 0: unchanged)
+        self.p = self.opt = params
         o = self.opt
         self.practical = bool(o.bl_tau > 0.0 or o.gamma_d_max > 0.0 or o.x2c_band_lo < o.x2c_band_hi
                               or o.x3c_max > 0.0 or o.de_limits)

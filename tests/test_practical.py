@@ -1,0 +1,175 @@
+"""Practical variant of the GNDSC (issue 15, beyond the paper): the laws, the switches, the targets.
+
+The targets (issue 15) are asserted on a short subset through the FMUs and the master, with the
+paper's laws run in the same test on the same case with the plant's actuator limits on.
+"""
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from fmus.gndsc_controller.gndsc import DIRECT, INDIRECT, PRACTICAL, Gndsc, GndscParams, Measurement
+
+DE_MAX = 0.5236
+Y0 = Measurement(7850.0, 86000.0, 0.0, math.radians(3.5), 0.0, 87000.0)
+
+
+def _params(design, **kw):
+    return dataclasses.replace(GndscParams(), design=design, **kw)
+
+
+# ---- the laws ---------------------------------------------------------------------------------
+@pytest.mark.parametrize("design", [INDIRECT, DIRECT])
+def test_every_option_off_by_default_and_paper_path_used(design):
+    assert not Gndsc(_params(design)).practical
+    assert Gndsc(_params(design, variant=1)).practical
+
+
+@pytest.mark.parametrize("design", [INDIRECT, DIRECT])
+@pytest.mark.parametrize("y", [Y0, Measurement(7900.0, 86100.0, -0.03, 0.03, -0.3, 87000.0),
+                               Measurement(7800.0, 85900.0, 0.02, 0.12, 0.2, 87000.0)])
+def test_practical_code_with_options_off_equals_paper_laws(design, y):
+    """The practical evaluation with every option off gives the paper's laws exactly."""
+    c = Gndsc(_params(design))
+    s = c.start(Y0)
+    s[c.W:] = np.linspace(-0.01, 0.02, len(s) - c.W)  # non-zero weights
+    a, b = c.evaluate(s, y), c._evaluate_practical(s, y)
+    for f in dataclasses.fields(a):
+        va, vb = getattr(a, f.name), getattr(b, f.name)
+        assert np.array_equal(va, vb), f.name
+
+
+def test_boundary_layer_is_linear_gain_inside_the_layer():
+    """u_ir = f_iU tanh(x~_i / (f_iU tau)) -> x~_i / tau for small x~_i (indirect steps 1 and 3);
+    the paper's tanh(x~ f_iU / w_i) is much steeper there (w3 = 1e-3: nearly a sign function)."""
+    tau = 0.5
+    c = Gndsc(_params(INDIRECT, bl_tau=tau))
+    c0 = Gndsc(_params(INDIRECT))
+    s = c.start(Y0)
+    y = dataclasses.replace(Y0, gamma=1e-5)
+    s[c.X3D] = y.q - 1e-4  # x3t = 1e-4 rad/s
+    ev, ev0 = c.evaluate(s, y), c0.evaluate(s, y)
+    assert ev.u1r == pytest.approx(ev.x1t / tau, rel=1e-4)  # tanh(z) = z (1 - z^2/3 + ...)
+    assert ev.u3r == pytest.approx(ev.x3t / tau, rel=1e-4)
+    assert abs(ev0.u1r) > 5 * abs(ev.u1r)
+    assert abs(ev0.u3r) > 100 * abs(ev.u3r)
+
+
+@pytest.mark.parametrize("design", [INDIRECT, DIRECT])
+def test_limits_and_anti_windup(design):
+    """Far from trim: |gamma_d| < cap, x2c in the band, |x3c| <= cap, delta_e clipped; while the
+    elevator is clipped the integral of (7), the NN weights and Wg / vartheta hold."""
+    o = dict(gamma_d_max=0.02, x2c_band_lo=-0.05, x2c_band_hi=0.05, x3c_max=0.1, de_limits=True)
+    c = Gndsc(_params(design, **o))
+    s = c.start(Y0)
+    y = Measurement(7850.0, 84000.0, -0.05, 0.0, 0.4, 87000.0)  # 1000+ ft low, pitching up hard
+    s[c.IH] = -5000.0
+    ev = c.evaluate(s, y)
+    assert abs(ev.gamma_d) < 0.02
+    assert y.gamma - 0.05 <= ev.x2c <= y.gamma + 0.05
+    assert abs(ev.x3c) <= 0.1
+    assert -DE_MAX <= ev.delta_e <= DE_MAX and abs(ev.delta_e) == DE_MAX
+    assert ev.freeze_adapt and ev.freeze_int
+    n = c.advance(s, ev, y, 0.01)
+    assert n[c.IH] == s[c.IH]
+    assert np.array_equal(n[c.WG1:], s[c.WG1:])  # Wg, vartheta and every NN weight held
+    assert not np.array_equal(n[c.X2D:c.X3D + 1], s[c.X2D:c.X3D + 1])  # the DSC filters move
+
+
+def test_variant_takes_the_practical_set():
+    for d in (INDIRECT, DIRECT):
+        r = _params(d, variant=1, bl_tau=123.0).resolved()
+        for k, v in PRACTICAL[d].items():
+            assert getattr(r, k) == v
+    assert _params(INDIRECT, bl_tau=0.3).resolved().bl_tau == 0.3  # variant 0: options as given
+
+
+def test_bad_options_named():
+    msgs = " ".join(_params(INDIRECT, variant=2, bl_tau=-1.0, x2c_band_lo=0.1, x2c_band_hi=0.0,
+                            de_min=0.2, de_max=0.1).problems())
+    for name in ("variant", "bl_tau", "x2c_band_lo", "de_min"):
+        assert name in msgs
+
+
+# ---- the physical bound ------------------------------------------------------------------------
+def test_physical_bounds_match_the_issue_feasibility_numbers():
+    """Issue 15: largest trimmable alpha at full elevator 0.153 rad at trim Phi, 0.10 rad at
+    Phi = 1.5; nose-up q0 above about 0.19-0.20 rad/s unrecoverable (at trim Phi)."""
+    from cosim.practical_study import TRIM_PHI, max_trim_alpha, pitch_rate_bound
+    from fmus.hfv_plant.model import trim
+
+    assert trim()[2] == pytest.approx(TRIM_PHI, abs=1e-3)
+    assert max_trim_alpha(TRIM_PHI) == pytest.approx(0.153, abs=0.005)
+    assert max_trim_alpha(1.5) == pytest.approx(0.10, abs=0.005)
+    assert 0.16 <= pitch_rate_bound(TRIM_PHI) <= 0.21
+    assert pitch_rate_bound(1.5) < pitch_rate_bound(1.0) < pitch_rate_bound(TRIM_PHI)
+
+
+# ---- the switches ------------------------------------------------------------------------------
+def test_practical_switch_sets_the_start_values(fmu_dir):
+    from cosim.execution import PRACTICAL_SETTINGS, Execution
+    from cosim.global_claim import PRACTICAL_CONFIGS
+
+    ex = Execution(None, fmu_dir=fmu_dir, stop=1.0, practical=True, set={"pid.Phi_max": 0.9}, build=False)
+    try:
+        p = {(b.component, b.variable): b.value for b in ex.system.parameters}
+    finally:
+        ex.close()
+    assert p[("gndsc", "variant")] == 1 and p[("plant", "limits")] in (True, "true", 1)
+    assert p[("pid", "limits")] in (True, "true", 1)
+    assert float(p[("pid", "Phi_max")]) == 0.9  # --set wins
+    cfg = dict(PRACTICAL_CONFIGS["practical"])
+    cfg.pop("gndsc.switching")
+    assert cfg == PRACTICAL_SETTINGS
+
+
+def test_cli_run_practical(tmp_path, fmu_dir):
+    import subprocess
+    import sys
+
+    out = tmp_path / "p.csv"
+    r = subprocess.run([sys.executable, "-m", "cosim.cli", "run", "--practical", "--stop", "2", "--quiet",
+                        "--fmus", str(fmu_dir), "--out", str(out)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert "practical variant" in r.stderr
+    import csv
+
+    rows = list(csv.DictReader(open(out)))
+    assert max(abs(float(x["gndsc.delta_e"])) for x in rows) <= DE_MAX
+
+
+# ---- targets through the FMUs and the master, against the paper's laws -----------------------
+def _pair(case, design, fmu_dir):
+    from cosim.practical_study import run_one
+
+    return (run_one(case, design, "paper", fmu_dir=fmu_dir)["row"],
+            run_one(case, design, "practical", fmu_dir=fmu_dir)["row"])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("design", ["indirect", "direct"])
+def test_nominal_30s_against_paper(design, fmu_dir):
+    from cosim.practical_study import NOMINAL
+
+    case = dataclasses.replace(NOMINAL, stop=30.0)
+    paper, prac = _pair(case, design, fmu_dir)
+    assert prac["bounded"] and prac["peak_de_deg"] <= 30.0 + 1e-3
+    assert abs(prac["e_h"]) <= 5.0 and abs(prac["e_V"]) <= 0.5
+    if design == "indirect":  # docs/global_claim.md: the paper's indirect laws tumble with the limits on
+        assert not paper["bounded"]
+    else:  # the paper's direct design holds the nominal case within the limits; stay within 3x its TV
+        assert paper["bounded"]
+        assert prac["tv_de"] <= 3.0 * paper["tv_de"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("design", ["indirect", "direct"])
+@pytest.mark.parametrize("which", [1, 2])  # gamma0 = -0.04; gamma0 = -0.03 with q0 = -0.3
+def test_recovery_against_paper(design, which, fmu_dir):
+    from cosim.practical_study import RECOVERY
+
+    paper, prac = _pair(RECOVERY[which], design, fmu_dir)
+    assert not paper["bounded"]  # docs/global_claim.md: gamma0 <= -0.024 diverges under the paper's laws
+    assert prac["bounded"] and math.isfinite(prac["t_re"]) and abs(prac["e_h"]) <= 5.0
+    assert prac["peak_de_deg"] <= 30.0 + 1e-3
