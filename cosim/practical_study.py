@@ -274,6 +274,15 @@ def main(argv=None) -> int:
     ap.add_argument("--fmus", default=None)
     ap.add_argument("--quick", action="store_true", help="nominal and recovery cases at 10 ms only")
     a = ap.parse_args(argv)
+    if a.fmus is None:  # the default FMU folder, rebuilt when older than fmus/ (as hfv-cosim run does)
+        from cosim.build import DEFAULT_OUT
+        from cosim.execution import ensure_fmus
+        from cosim.structure import load_system
+
+        system, tmp = load_system(None)
+        ensure_fmus(system, Path(DEFAULT_OUT), check_stale=True)
+        if tmp is not None:
+            tmp.cleanup()
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     md = ["# Paper laws vs practical variant (generated)", "",

@@ -81,7 +81,7 @@ PARAMETERS = {
     "gamma_d_max": ("rad", "smooth cap of gamma_d, integral of (7) held beyond it (0: off)", NONNEGATIVE),
     "x2c_band_lo": ("rad", "band of x2c - gamma, lower end (off when not below x2c_band_hi)", None),
     "x2c_band_hi": ("rad", "band of x2c - gamma, upper end", None),
-    "x3c_max": ("rad/s", "cap of |x3c| (0: off)", NONNEGATIVE),
+    "x3c_max": ("rad/s", "cap of the magnitude of x3c (0: off)", NONNEGATIVE),
     "de_limits": (None, "clip delta_e to [de_min, de_max]; integral, NN weights, Wg and vartheta held "
                   "while clipped (anti-windup)", None),
     "de_min": ("rad", "lower elevator limit of de_limits", None),

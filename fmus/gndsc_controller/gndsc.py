@@ -412,7 +412,7 @@ class Gndsc:
         * boundary layer (robust terms): ``tanh(x~ f_U / w)`` becomes ``tanh(x~ / (f_U bl_tau))`` when
           that is wider, i.e. ``w_eff = max(w, f_U^2 bl_tau)``: inside the layer the robust term is a
           linear gain ``1/bl_tau`` instead of a near-sign function (sliding-mode boundary layer,
-          Slotine & Li, Applied Nonlinear Control, 1991, sec. 7.3);
+          Slotine & Li, Applied Nonlinear Control, 1991, ch. 7);
         * ``gamma_d = gamma_max tanh(gamma_d,raw / gamma_max)`` and its derivative by the chain rule;
           the integral of (7) holds while ``|gamma_d,raw| > gamma_max`` (conditional integration);
         * ``x2c`` clipped to ``x1 + [x2c_band_lo, x2c_band_hi]`` and ``|x3c| <= x3c_max``: saturated
@@ -420,7 +420,7 @@ class Gndsc:
           Dong, IEEE TAC 54(6), 2009; saturated DSC: Swaroop, Hedrick, Yip, Gerdes, IEEE TAC 45(10), 2000);
         * ``delta_e`` clipped to ``[de_min, de_max]``; while it is clipped the integral of (7), the NN
           weights and the ``Wg`` / ``vartheta`` estimates hold (anti-windup by conditional
-          integration / stopped adaptation: Astrom & Hagglund, Advanced PID Control, 2006, sec. 3.5;
+          integration / stopped adaptation: Astrom & Hagglund, Advanced PID Control, 2006, ch. 3;
           Farrell et al. 2009).
         """
         p, c, o = self.p, self._c, self.opt
