@@ -60,7 +60,7 @@ LONG = [Case("gamma0 = -0.05", -0.05, stop=90.0, kind="long"), Case("gamma0 = -0
 DESIGNS = {"indirect": 1, "direct": 2}
 VARIANTS = ("paper", "practical")
 #: the bands and caps moved by +-20 % in the robustness runs
-MOVED = ("bl_tau", "gamma_d_max", "x2c_band", "x3c_max")
+MOVED = ("bl_tau", "gamma_d_max", "x2c_band", "x3c_max", "alpha_max")
 
 
 def run_one(case: Case, design: str, variant: str, step: float = 0.01, fmu_dir=None,
@@ -117,6 +117,12 @@ def run_one(case: Case, design: str, variant: str, step: float = 0.01, fmu_dir=N
 
 def case_h0() -> float:
     return 86000.0
+
+
+def PRACTICAL_OPTIONS(design: str) -> Dict[str, object]:
+    from fmus.gndsc_controller.gndsc import PRACTICAL
+
+    return PRACTICAL[DESIGNS[design]]
 
 
 def moved_options(design: str, name: str, factor: float) -> Dict[str, object]:
@@ -179,6 +185,27 @@ def max_trim_alpha(Phi: float) -> float:
     return 0.5 * (lo + hi)
 
 
+def read_rows(path) -> List[Dict[str, object]]:
+    """Rows of a practical_study.csv, typed as :func:`run_one` makes them."""
+    lines = Path(path).read_text(encoding="utf-8").splitlines()
+    keys = lines[0].split(",")
+    text = {"case", "design", "variant", "options", "moved"}
+    rows = []
+    for line in lines[1:]:
+        r = {}
+        for k, v in zip(keys, line.split(",")):
+            if k in text:
+                r[k] = v.replace(";", ",")
+            elif v in ("True", "False"):
+                r[k] = v == "True"
+            elif v == "":
+                r[k] = ""
+            else:
+                r[k] = float(v)
+        rows.append(r)
+    return rows
+
+
 def _job(a):
     case, design, variant, step, fmu_dir, options = a
     return run_one(case, design, variant, step, fmu_dir, options)["row"]
@@ -207,9 +234,12 @@ def _f(v, nd=2) -> str:
 
 def cell(r) -> str:
     if not r["bounded"]:
-        return f"**tumbles / diverges** at {r['t_end']:.1f} s"
-    return (f"{'**meets**' if r['target'] else 'misses'}: e_h {_f(r['e_h'])} ft, t_re {_f(r['t_re'], 1)} s, "
-            f"peak {_f(r['peak_de_deg'], 1)} deg, TV {_f(r['tv_de'])} rad")
+        if r["t_end"] >= r["stop"] - 1e-9:
+            return f"**tumbles** (peak alpha {_f(r['peak_alpha_deg'], 0)} deg, peak command {_f(r['peak_de_deg'], 0)} deg)"
+        return f"**diverges** at {r['t_end']:.2f} s (the plant refused a step)"
+    ev = f", e_V {_f(r['e_V'])} ft/s" if r.get("kind", "") == "nominal" or r["case"] == "nominal" else ""
+    return (f"{'**meets**' if r['target'] else 'misses'}: e_h {_f(r['e_h'], 3)} ft{ev}, t_re {_f(r['t_re'], 1)} s, "
+            f"peak {_f(r['peak_de_deg'], 1)} deg, TV {_f(r['tv_de'])} rad, h loss {_f(r['min_h_loss'], 0)} ft")
 
 
 def table(rows, title: str) -> List[str]:
@@ -273,6 +303,7 @@ def main(argv=None) -> int:
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--fmus", default=None)
     ap.add_argument("--quick", action="store_true", help="nominal and recovery cases at 10 ms only")
+    ap.add_argument("--from-csv", default=None, help="re-render practical_study.md from a practical_study.csv")
     a = ap.parse_args(argv)
     if a.fmus is None:  # the default FMU folder, rebuilt when older than fmus/ (as hfv-cosim run does)
         from cosim.build import DEFAULT_OUT
@@ -292,29 +323,44 @@ def main(argv=None) -> int:
     md += ["#### Physical pitch-rate bound (full nose-down elevator from t = 0, Phi held)", "",
            "| Phi | largest trimmable alpha at +30 deg [rad] | largest recoverable nose-up q0 [rad/s] |", "|---|---|---|"]
     md += [f"| {P:.3g} | {max_trim_alpha(P):.3f} | {b:.3f} |" for P, b in bound.items()] + [""]
-    cases10 = [NOMINAL] + RECOVERY + ([] if a.quick else LONG)
-    todo = [(c, d, v, 0.01, a.fmus, None) for c in cases10 for d in DESIGNS for v in VARIANTS]
-    rows = run_jobs(todo, a.jobs)
+    if a.from_csv:
+        all_rows = read_rows(a.from_csv)
+        rows = [r for r in all_rows if r["step"] == 0.01 and not r.get("moved")]
+        r20 = [r for r in all_rows if r["step"] == 0.02]
+        rr = [r for r in all_rows if r.get("moved")]
+    else:
+        cases10 = [NOMINAL] + RECOVERY + ([] if a.quick else LONG)
+        todo = [(c, d, v, 0.01, a.fmus, None) for c in cases10 for d in DESIGNS for v in VARIANTS]
+        rows = run_jobs(todo, a.jobs)
+        all_rows, r20, rr = list(rows), [], []
+        if not a.quick:
+            todo = [(c, d, "practical", 0.02, a.fmus, None) for c in [NOMINAL] + RECOVERY for d in DESIGNS]
+            r20 = run_jobs(todo, a.jobs)
+            todo, tags = [], []
+            for d in DESIGNS:
+                for m in MOVED:
+                    if m != "x2c_band" and not PRACTICAL_OPTIONS(d).get(m):
+                        continue  # not in this design's set
+                    for f in (0.8, 1.2):
+                        for c in [NOMINAL] + RECOVERY + LONG:
+                            todo.append((c, d, "practical", 0.01, a.fmus, moved_options(d, m, f)))
+                            tags.append((m, f))
+            rr = run_jobs(todo, a.jobs)
+            for r, (m, f) in zip(rr, tags):
+                r["moved"], r["factor"] = m, f
+            all_rows += r20 + rr
     md += table(rows, "H = 10 ms")
-    all_rows = list(rows)
-    if not a.quick:
-        todo = [(c, d, "practical", 0.02, a.fmus, None) for c in [NOMINAL] + RECOVERY for d in DESIGNS]
-        r20 = run_jobs(todo, a.jobs)
+    if r20:
         md += table(r20, "H = 20 ms (practical variant only; margin)")
-        all_rows += r20
-        todo, tags = [], []
-        for d in DESIGNS:
-            for m in MOVED:
-                for f in (0.8, 1.2):
-                    for c in [NOMINAL] + RECOVERY + LONG:
-                        todo.append((c, d, "practical", 0.01, a.fmus, moved_options(d, m, f)))
-                        tags.append((m, f))
-        rr = run_jobs(todo, a.jobs)
-        for r, (m, f) in zip(rr, tags):
-            r["moved"], r["factor"] = m, f
-        md += ["#### Robustness: each band / cap of the practical set moved by -20 % / +20 % (H = 10 ms)", ""]
+    if rr:
+        md += ["#### Robustness: each band / cap of the practical set moved by -20 % / +20 % (H = 10 ms)", "",
+               "`x2c_band`: both ends of the band times the factor. Each cell: the case's target met, "
+               "missed (bounded) or not bounded.", ""]
         md += robustness_table(rr)
-        all_rows += rr
+    if a.from_csv:
+        (out / "practical_study.md").write_text("\n".join(md) + "\n", encoding="utf-8")
+        print("\n".join(md))
+        return 0
     keys = list(dict.fromkeys(k for r in all_rows for k in r))
     with open(out / "practical_study.csv", "w", encoding="utf-8") as f:
         f.write(",".join(keys) + "\n")

@@ -84,6 +84,8 @@ PARAMETERS = {
     "x3c_max": ("rad/s", "cap of the magnitude of x3c (0: off)", NONNEGATIVE),
     "de_limits": (None, "clip delta_e to [de_min, de_max]; integral, NN weights, Wg and vartheta held "
                   "while clipped (anti-windup)", None),
+    "alpha_max": ("rad", "alpha protection: x3c <= k_alpha (alpha_max - alpha) (0: off)", NONNEGATIVE),
+    "k_alpha": ("1/s", "gain of the alpha protection", POSITIVE),
     "de_min": ("rad", "lower elevator limit of de_limits", None),
     "de_max": ("rad", "upper elevator limit of de_limits", None),
 }

@@ -107,6 +107,8 @@ class GndscParams:
     x2c_band_hi: float = 0.0        # rad
     x3c_max: float = 0.0            # rad/s: cap of |x3c| (0: off)
     de_limits: bool = False         # clip delta_e to [de_min, de_max] with anti-windup
+    alpha_max: float = 0.0          # rad: alpha protection, x3c <= k_alpha (alpha_max - alpha) (0: off)
+    k_alpha: float = 1.0            # 1/s: gain of the alpha protection
     de_min: float = -0.5236         # rad
     de_max: float = 0.5236          # rad
 
@@ -125,7 +127,9 @@ class GndscParams:
             out.append(f"parameters Wg_lo = {self.Wg_lo}, Wg_hi = {self.Wg_hi}: expected Wg_lo < Wg_hi")
         if self.variant not in (0, 1):
             out.append(f"parameter variant = {self.variant}: expected 0 (paper) or 1 (practical)")
-        for n in ("bl_tau", "gamma_d_max", "x3c_max"):
+        if not self.k_alpha > 0.0:
+            out.append(f"parameter k_alpha = {self.k_alpha}: expected > 0")
+        for n in ("bl_tau", "gamma_d_max", "x3c_max", "alpha_max"):
             if getattr(self, n) < 0.0:
                 out.append(f"parameter {n} = {getattr(self, n)}: expected >= 0 (0: off)")
         if self.x2c_band_lo > self.x2c_band_hi:
@@ -148,13 +152,17 @@ class GndscParams:
 PRACTICAL = {
     # ind_k1 2 -> 1.25: x2c has a gain k1/g1 of about 15 rad per rad of flight-path error, which
     # turns the x2c band into a relay
-    INDIRECT: dict(bl_tau=0.5, gamma_d_max=0.015, x2c_band_lo=0.0, x2c_band_hi=0.08, x3c_max=0.12,
-                   de_limits=True, ind_k1=1.25),
+    # alpha protection at 0.09 rad (below the 0.119 rad full elevator trims at Phi = 1); with it the
+    # x2c band can be wide (a band edge near the trim alpha alone made the results flip)
+    INDIRECT: dict(bl_tau=0.5, gamma_d_max=0.015, x2c_band_lo=0.0, x2c_band_hi=0.096, x3c_max=0.12,
+                   de_limits=True, ind_k1=1.25, alpha_max=0.09, k_alpha=3.0),
     # the direct design's x2c carries no trim alpha (x2 settles about 0.05 rad above x2d): band
     # offset; dir_k3 5 -> 20: outside the windows its delta_e has no trim term (NN off, vartheta3
     # near 0), so the pitch-rate loop must hold the unstable airframe by its own gain
+    # alpha protection (0.10 rad, below the 0.119 rad full elevator trims at Phi = 1): the band on
+    # x2c does not bound alpha in the direct design (x2t does not settle at 0)
     DIRECT: dict(bl_tau=0.1, gamma_d_max=0.015, x2c_band_lo=-0.06, x2c_band_hi=0.055, x3c_max=0.1,
-                 de_limits=True, dir_k3=20.0),
+                 de_limits=True, dir_k3=20.0, alpha_max=0.10, k_alpha=1.0),
 }
 
 
@@ -218,7 +226,7 @@ class Gndsc:
         self.p = self.opt = params
         o = self.opt
         self.practical = bool(o.bl_tau > 0.0 or o.gamma_d_max > 0.0 or o.x2c_band_lo < o.x2c_band_hi
-                              or o.x3c_max > 0.0 or o.de_limits)
+                              or o.x3c_max > 0.0 or o.de_limits or o.alpha_max > 0.0)
         self.plant = plant or PlantParams()
         self.B = switch or (lambda x: smooth_switch(x, params.r_i1, params.r_i2, params.spread, params.b_order))
         pp = self.plant
@@ -415,6 +423,9 @@ class Gndsc:
           Slotine & Li, Applied Nonlinear Control, 1991, ch. 7);
         * ``gamma_d = gamma_max tanh(gamma_d,raw / gamma_max)`` and its derivative by the chain rule;
           the integral of (7) holds while ``|gamma_d,raw| > gamma_max`` (conditional integration);
+        * alpha protection ``x3c <= k_alpha (alpha_max - alpha)``: the pitch-rate command cannot raise
+          alpha past ``alpha_max`` (angle-of-attack envelope protection; e.g. Stevens, Lewis, Johnson,
+          Aircraft Control and Simulation, 3rd ed., Wiley 2016);
         * ``x2c`` clipped to ``x1 + [x2c_band_lo, x2c_band_hi]`` and ``|x3c| <= x3c_max``: saturated
           virtual controls ahead of the DSC filters (command filtering: Farrell, Polycarpou, Sharma,
           Dong, IEEE TAC 54(6), 2009; saturated DSC: Swaroop, Hedrick, Yip, Gerdes, IEEE TAC 45(10), 2000);
@@ -465,8 +476,12 @@ class Gndsc:
         def x2c_sat(x2c):  # BEYOND THE PAPER: band of the virtual control x2c
             return min(max(x2c, x1 + o.x2c_band_lo), x1 + o.x2c_band_hi) if band else x2c
 
-        def x3c_sat(x3c):  # BEYOND THE PAPER: cap of the virtual control x3c
-            return min(max(x3c, -o.x3c_max), o.x3c_max) if o.x3c_max > 0.0 else x3c
+        def x3c_sat(x3c):  # BEYOND THE PAPER: cap of the virtual control x3c, alpha protection
+            if o.x3c_max > 0.0:
+                x3c = min(max(x3c, -o.x3c_max), o.x3c_max)
+            if o.alpha_max > 0.0:
+                x3c = min(x3c, o.k_alpha * (o.alpha_max - alpha))
+            return x3c
 
         if p.design == INDIRECT:
             m1 = 1.0 * B(xb1) if B else 1.0
