@@ -138,32 +138,54 @@ def moved_options(design: str, name: str, factor: float) -> Dict[str, object]:
     return o
 
 
-def pitch_rate_bound(Phi: float, gamma0: float = 0.0, H: float = 0.01, T: float = 20.0, tol: float = 1e-3) -> float:
-    """Largest nose-up q0 [rad/s] from which full nose-down elevator (+30 deg) held from t = 0, with
-    Phi held, stops the pitch-up: q returns below 0 while alpha is still below the trimmable alpha at
-    full elevator (where the nose-down moment runs out) - found by bisection on the plant model alone."""
+def pitch_rate_bound(Phi: float, gamma0: float = 0.0, tol: float = 1e-3) -> float:
+    """Largest nose-up q0 [rad/s] from the paper's initial attitude (theta0 = 3.5 deg) that full
+    nose-down elevator (+30 deg) held from t = 0, with Phi held, still recovers (:func:`recoverable`),
+    by bisection on the plant model alone: no controller with 30 deg of elevator can do better."""
+    def ok(q0):
+        return recoverable(THETA0 - gamma0, gamma0, q0, Phi)
+
+    lo, hi = 0.0, 2.0
+    if not ok(1e-9):
+        return 0.0
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
+    return lo
+
+
+def recoverable(alpha0: float, gamma0: float, q0: float, Phi: float = 0.162, H: float = 0.01,
+                T: float = 20.0) -> bool:
+    """Whether full nose-down elevator held from t = 0 (Phi held) recovers this initial state.
+
+    Above ``a_max`` = :func:`max_trim_alpha` the pitch moment at full nose-down elevator is nose-up
+    and grows with alpha, so ``alpha > a_max`` with ``q > 0`` is a runaway (failure); ``alpha <= a_max``
+    with ``q <= 0`` is recovered (the moment is nose-down there)."""
     from fmus.hfv_plant.model import PlantParams, integrate
 
     coeffs = PlantParams().coefficients()
     a_max = max_trim_alpha(Phi)
+    x = (7850.0, 86000.0, alpha0, gamma0, q0)
+    for _ in range(int(round(T / H)) + 1):
+        if x[2] > a_max and x[4] > 0.0:
+            return False
+        if x[2] <= a_max and x[4] <= 0.0:
+            return True
+        x = integrate(x, DE_MAX, Phi, H, 0.005, coeffs)
+    return False
 
-    def recovers(q0: float) -> bool:
-        x = (7850.0, 86000.0, THETA0 - gamma0, gamma0, q0)
-        for _ in range(int(round(T / H))):
-            x = integrate(x, DE_MAX, Phi, H, 0.005, coeffs)
-            if x[2] > a_max:
-                return False
-            if x[4] <= 0.0:
-                return True
-        return False
 
-    lo, hi = 0.0, 2.0
-    if not recovers(lo):
-        return 0.0
-    while hi - lo > tol:
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if recovers(mid) else (lo, mid)
-    return lo
+def feasibility_table() -> List[str]:
+    """The global-claim cases with the physical test at the trim Phi and at Phi = 1.0."""
+    from cosim.global_claim import CASES
+
+    out = ["| global-claim case | alpha0 [rad] | q0 [rad/s] | recoverable at trim Phi | at Phi = 1.0 |",
+           "|---|---|---|---|---|"]
+    for c in CASES:
+        r0, r1 = recoverable(c.alpha0, c.gamma0, c.q0, TRIM_PHI), recoverable(c.alpha0, c.gamma0, c.q0, 1.0)
+        out.append(f"| {c.name} | {c.alpha0:+.3f} | {c.q0:+.2f} | {'yes' if r0 else '**no**'} | "
+                   f"{'yes' if r1 else '**no**'} |")
+    return out + [""]
 
 
 def max_trim_alpha(Phi: float) -> float:
@@ -204,6 +226,23 @@ def read_rows(path) -> List[Dict[str, object]]:
                 r[k] = float(v)
         rows.append(r)
     return rows
+
+
+def campaign_table(runs: Dict[str, str]) -> List[str]:
+    """Markdown rows comparing ``hfv-cosim campaign`` CSVs: {label: path of campaign.csv}."""
+    from cosim.campaign import read_csv
+
+    out = ["| variant | runs | bounded | median e_h_max_settled [ft] (bounded runs) | max e_h_max_settled [ft] "
+           "(bounded runs) | median e_h_final [ft] (bounded runs) |", "|---|---|---|---|---|---|"]
+    for label, path in runs.items():
+        rows = read_csv(path)
+        b = [r for r in rows if r["bounded"] in (True, "True")]
+        st = [float(r["e_h_max_settled"]) for r in b]
+        fin = [float(r["e_h_final"]) for r in b]
+        med = lambda v: f"{np.median(v):.3g}" if v else "-"  # noqa: E731
+        out.append(f"| {label} | {len(rows)} | {len(b)} ({100.0 * len(b) / len(rows):.1f} %) | {med(st)} | "
+                   f"{max(st):.3g} | {med(fin)} |" if st else f"| {label} | {len(rows)} | 0 | - | - | - |")
+    return out + [""]
 
 
 def _job(a):
@@ -323,6 +362,8 @@ def main(argv=None) -> int:
     md += ["#### Physical pitch-rate bound (full nose-down elevator from t = 0, Phi held)", "",
            "| Phi | largest trimmable alpha at +30 deg [rad] | largest recoverable nose-up q0 [rad/s] |", "|---|---|---|"]
     md += [f"| {P:.3g} | {max_trim_alpha(P):.3f} | {b:.3f} |" for P, b in bound.items()] + [""]
+    md += ["#### The global-claim cases against the same test (full nose-down from t = 0, Phi held)", ""]
+    md += feasibility_table()
     if a.from_csv:
         all_rows = read_rows(a.from_csv)
         rows = [r for r in all_rows if r["step"] == 0.01 and not r.get("moved")]
