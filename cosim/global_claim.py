@@ -26,7 +26,9 @@ states where the paper's initial state has them (theta0 = 3.5 deg, inside its wi
 so a flight-path angle offset is set with alpha0 = theta0 - gamma0.
 
 Run ``python -m cosim.global_claim --out docs/`` to write ``docs/global_claim.md`` (and a CSV of
-the table); ``--jobs 2`` runs cases in two processes.
+the table); ``--jobs 2`` runs cases in two processes. ``--practical`` runs the configurations
+"switching + limits" and "practical" (the practical variant, beyond the paper: ``gndsc.variant = 1``,
+PID limited to Phi <= 1.0, plant limits on) into ``global_claim_practical.md`` / ``.csv``.
 """
 from __future__ import annotations
 

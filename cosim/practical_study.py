@@ -16,7 +16,8 @@ with the elevator held at full nose-down from t = 0, brings q back below 0 befor
 trimmable range (any controller with 30 deg of elevator can do no better).
 
 Run ``python -m cosim.practical_study --out docs/practical`` (``--jobs 2``; ``--quick`` for the
-nominal and recovery cases only).
+nominal and recovery cases only; ``--from-csv docs/practical/practical_study.csv`` re-renders the
+tables without running).
 """
 from __future__ import annotations
 
