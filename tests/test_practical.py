@@ -187,3 +187,18 @@ def test_indirect_gamma0_minus_004_bounded_and_back_in_the_windows(fmu_dir):
 
     prac = run_one(RECOVERY[1], "indirect", "practical", fmu_dir=fmu_dir)["row"]
     assert prac["bounded"] and math.isfinite(prac["t_re"]) and abs(prac["e_h"]) <= 10.0
+
+
+def test_campaign_practical_flag(tmp_path, fmu_dir):
+    import subprocess
+    import sys
+
+    from cosim.campaign import read_csv
+
+    r = subprocess.run([sys.executable, "-m", "cosim.cli", "campaign", "--practical", "--serial", "--stop", "1",
+                        "--no-plot", "--quiet", "--fmus", str(fmu_dir), "--out", str(tmp_path)],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    (row,) = read_csv(tmp_path / "campaign.csv")
+    assert float(row["gndsc.variant"]) == 1 and float(row["pid.Phi_max"]) == 1.0
+    assert row["plant.limits"] in (True, "True", "true", 1, 1.0)
