@@ -50,7 +50,8 @@ def _settings(args):
         scheme=getattr(args, "scheme", "dependency"), order=order.split(",") if order else None,
         start=args.start, stop=args.stop, output_interval=getattr(args, "output_interval", None),
         start_values=sets, record=getattr(args, "record", None), rollback_tol=getattr(args, "rollback_tol", None),
-        min_step=getattr(args, "min_step", None), rollback_strict=getattr(args, "rollback_strict", False))
+        min_step=getattr(args, "min_step", None), rollback_strict=getattr(args, "rollback_strict", False),
+        practical=getattr(args, "practical", False))
 
 
 def _execution(args):
@@ -107,7 +108,8 @@ def _design_label(ex) -> str:
     code = p.get(("gndsc", "design"), DESIGNS["indirect"])
     design = {v: k for k, v in DESIGNS.items()}.get(code, str(code))
     sw = p.get(("gndsc", "switching"), True)
-    return f"{design} design{'' if sw else ', no switching'}"
+    practical = ", practical variant" if p.get(("gndsc", "variant"), 0) == 1 else ""
+    return f"{design} design{'' if sw else ', no switching'}{practical}"
 
 
 def _cmd_describe(args) -> int:
@@ -165,6 +167,8 @@ def _add_system_options(p: argparse.ArgumentParser, scheme: bool = True) -> None
     g.add_argument("--design", choices=("indirect", "direct"), help="GNDSC design: gndsc.design = 1 | 2 "
                    "(default: the system's, indirect)")
     g.add_argument("--no-switching", action="store_true", help="gndsc.switching = false (NN always on)")
+    g.add_argument("--practical", action="store_true", help="beyond the paper: gndsc.variant = 1 (practical "
+                   "set), pid.limits = true with pid.Phi_max = 1.0, plant.limits = true (--set values still win)")
     g.add_argument("--set", action="append", metavar="INSTANCE.VAR=VALUE",
                    help="start value of a parameter or an unconnected input (repeatable)")
     g.add_argument("--step", type=float, metavar="H", help="base communication step [s] (default 0.01)")

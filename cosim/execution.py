@@ -70,7 +70,7 @@ class Execution:
         What to run. Instead of it, the keywords of :meth:`RunSettings.from_keywords` may be given
         (``step``, ``fmu_steps``, ``scheme``, ``order``, ``start``, ``stop``, ``output_interval``,
         ``set`` or ``start_values``, ``record``, ``rollback_tol``, ``min_step``,
-        ``rollback_strict``), not both.
+        ``rollback_strict``, ``practical``), not both.
     fmu_dir : str or Path, optional
         Folder with the FMU files (each component's file of the same name). Default: the
         sources relative to the system description; for the shipped system ``build/fmus``.

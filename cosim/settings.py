@@ -106,9 +106,17 @@ class RunSettings:
     @classmethod
     def from_keywords(cls, *, step=None, fmu_steps=None, scheme=Scheme.DEPENDENCY, order=None, start=None,
                       stop=None, output_interval=None, start_values=None, record=None, rollback_tol=None,
-                      min_step=None, rollback_strict=False) -> "RunSettings":
+                      min_step=None, rollback_strict=False, practical=False) -> "RunSettings":
         """The record from the keywords of :func:`cosim.run` (``rollback_tol``, ``min_step`` and
-        ``rollback_strict`` become a :class:`RollbackSettings`)."""
+        ``rollback_strict`` become a :class:`RollbackSettings`; ``practical=True`` puts the start
+        values of the shipped system's practical variant,
+        :data:`cosim.studies.scenario.PRACTICAL_SETTINGS`, before ``start_values``, which still win)."""
+        if practical:
+            from cosim.studies.scenario import PRACTICAL_SETTINGS
+
+            given = start_values or ()
+            given = [f"{k}={format_value(v)}" for k, v in given.items()] if isinstance(given, Mapping) else list(given)
+            start_values = tuple(f"{k}={format_value(v)}" for k, v in PRACTICAL_SETTINGS.items()) + tuple(given)
         rollback = None
         if rollback_tol is not None or min_step is not None:
             rollback = RollbackSettings(rollback_tol, min_step, bool(rollback_strict))

@@ -16,3 +16,9 @@ SETTLE = 30.0
 
 #: "m back at 1" (the paper's "m1 and m3 achieve one"): m >= BACK_AT_ONE from then on to the end
 BACK_AT_ONE = 0.999
+
+
+#: ``practical=True`` / ``hfv-cosim run --practical``: the GNDSC's practical set (``variant = 1``),
+#: the PID limited to Phi <= 1.0 with anti-windup and the plant's actuator limits on (beyond the
+#: paper; README, "Beyond the paper").
+PRACTICAL_SETTINGS = {"gndsc.variant": 1, "pid.limits": True, "pid.Phi_max": 1.0, "plant.limits": True}
