@@ -1,4 +1,4 @@
-"""Build the three FMUs with pythonfmu.
+"""Build the three FMUs: FMI 2.0 with pythonfmu, FMI 3.0 with pythonfmu3, from the same sources.
 
 Each FMU bundles a copy of the ``fmus`` package renamed to a name unique to the build,
 ``hfv_cosim_<model identifier>_<guid>`` (the guid is also the FMU's ``guid``), and its entry file
@@ -6,7 +6,9 @@ Each FMU bundles a copy of the ``fmus`` package renamed to a name unique to the 
 which imports that package from the instance's own ``resources`` folder. The modules inside
 ``fmus`` import each other relatively, so the same files work as the source package ``fmus`` and
 under the bundle's name; nothing on the host's path or in its ``sys.modules`` can stand in for a
-bundle, and a bundle stands in for nothing else.
+bundle, and a bundle stands in for nothing else. An FMI 3.0 bundle differs from an FMI 2.0 one only
+in its ``fmus/__init__.py`` (``FMI_VERSION = 3``, which selects the FMI 3.0 mapping of the same
+declarations, fmus/common/fmi3.py) and in its entry file's base class.
 """
 from __future__ import annotations
 
@@ -33,6 +35,8 @@ FMU_SOURCES = {
 }
 
 DEFAULT_OUT = Path("build") / "fmus"
+DEFAULT_OUT3 = Path("build") / "fmus3"
+FMI_VERSIONS = (2, 3)
 ENTRY_FILE = "hfv_cosim_entry.json"
 ENTRY_TEMPLATE = Path("common") / "entry_template.py"
 
@@ -42,7 +46,12 @@ def bundle_name(model: str, guid: str) -> str:
     return f"hfv_cosim_{model}_{uuid.UUID(guid).hex}"
 
 
-def _stage(source: Path, stage: Path, model: str, guid: str) -> Path:
+def default_out(fmi_version: int = 2) -> Path:
+    """``build/fmus`` (FMI 2.0) or ``build/fmus3`` (FMI 3.0)."""
+    return DEFAULT_OUT3 if fmi_version == 3 else DEFAULT_OUT
+
+
+def _stage(source: Path, stage: Path, model: str, guid: str, fmi_version: int = 2) -> Path:
     """Lay out what goes into ``resources/``: the entry file, the entry JSON, the renamed package."""
     package = bundle_name(model, guid)
     pkg_dir = stage / package
@@ -52,6 +61,9 @@ def _stage(source: Path, stage: Path, model: str, guid: str) -> Path:
     text, n = re.subn(r"^BUILD_GUID = None$", f"BUILD_GUID = {guid!r}", text, flags=re.M)
     if n != 1:
         raise RuntimeError(f"{source / '__init__.py'}: expected one line 'BUILD_GUID = None'")
+    text, n = re.subn(r"^FMI_VERSION = 2$", f"FMI_VERSION = {fmi_version}", text, flags=re.M)
+    if n != 1:
+        raise RuntimeError(f"{source / '__init__.py'}: expected one line 'FMI_VERSION = 2'")
     init.write_text(text, encoding="utf-8")
     rel = FMU_SOURCES[model]
     module = ".".join(rel.with_suffix("").parts)
@@ -59,7 +71,15 @@ def _stage(source: Path, stage: Path, model: str, guid: str) -> Path:
                                                 "guid": guid}, indent=1) + "\n", encoding="utf-8")
     template = (source / ENTRY_TEMPLATE).read_text(encoding="utf-8")
     entry = stage / f"{model}.py"
-    entry.write_text(re.sub(r"\bENTRY_CLASS\b", model, template), encoding="utf-8")
+    text = re.sub(r"\bENTRY_CLASS\b", model, template)
+    if fmi_version == 3:
+        for old, new in (("from pythonfmu import Fmi2Slave", "from pythonfmu3 import Fmi3Slave"),
+                         (f"class {model}(Fmi2Slave):", f"class {model}(Fmi3Slave):"),
+                         ("\nENTRY_FMI_VERSION = 2\n", "\nENTRY_FMI_VERSION = 3\n")):
+            if text.count(old) != 1:
+                raise RuntimeError(f"{source / ENTRY_TEMPLATE}: expected one '{old.strip()}'")
+            text = text.replace(old, new)
+    entry.write_text(text, encoding="utf-8")
     return entry
 
 
@@ -75,15 +95,25 @@ def _forget(stage: Path, model: str, package: str) -> None:
     sys.path[:] = [p for p in sys.path if not str(p).startswith(str(stage))]
 
 
-def build_fmus(out: Path | str = DEFAULT_OUT, names=None, source: Path | str | None = None) -> dict[str, Path]:
+def build_fmus(out: Path | str | None = None, names=None, source: Path | str | None = None,
+               fmi_version: int = 2) -> dict[str, Path]:
     """Build the FMUs (all, or those in ``names``) into ``out``; return {model name: path}.
 
-    ``source`` is the ``fmus`` package folder to bundle (default: the imported ``fmus``)."""
-    from pythonfmu import FmuBuilder
-
+    ``source`` is the ``fmus`` package folder to bundle (default: the imported ``fmus``);
+    ``fmi_version`` 2 (pythonfmu; default folder build/fmus) or 3 (pythonfmu3; build/fmus3)."""
     from cosim.fmu_docs import add_documentation
 
-    out = Path(out)
+    if fmi_version not in FMI_VERSIONS:
+        raise CosimError(f"FMI version {fmi_version!r}: expected 2 or 3")
+    if fmi_version == 3:
+        from pythonfmu3 import FmuBuilder
+        options = dict(canGetAndSetFMUState=True, canSerializeFMUState=True,
+                       canHandleVariableCommunicationStepSize=True)
+    else:
+        from pythonfmu import FmuBuilder
+        options = dict(canGetAndSetFMUstate=True, canSerializeFMUstate=True,
+                       canHandleVariableCommunicationStepSize=True)
+    out = Path(out if out is not None else default_out(fmi_version))
     out.mkdir(parents=True, exist_ok=True)
     root = Path(source if source is not None else Path(fmus.__file__).parent).resolve()
     built = {}
@@ -93,15 +123,12 @@ def build_fmus(out: Path | str = DEFAULT_OUT, names=None, source: Path | str | N
         guid = str(uuid.uuid4())
         with tempfile.TemporaryDirectory(prefix="hfv-cosim-build-") as tmp:
             stage = Path(tmp)
-            entry = _stage(root, stage, name, guid)
+            entry = _stage(root, stage, name, guid, fmi_version)
             package = bundle_name(name, guid)
             try:
                 with contextlib.redirect_stdout(io.StringIO()):
                     path = FmuBuilder.build_FMU(
-                        entry, dest=out, project_files=[stage / package, stage / ENTRY_FILE],
-                        canGetAndSetFMUstate=True, canSerializeFMUstate=True,
-                        canHandleVariableCommunicationStepSize=True,
-                    )
+                        entry, dest=out, project_files=[stage / package, stage / ENTRY_FILE], **options)
             finally:
                 _forget(stage, name, package)
         built[name] = Path(path)

@@ -9,7 +9,7 @@
 :class:`Execution` does it in three stages: *load* the system (default: the shipped
 ``SystemStructure.ssd``) and the FMUs' model descriptions; *resolve* the
 :class:`cosim.settings.RunSettings` against them (every check, once); *run*: instantiate one
-fmpy ``FMU2Slave`` per component (:mod:`cosim.fmu`), apply the start values, exchange values in
+fmpy ``FMU2Slave`` or ``FMU3Slave`` per component (:mod:`cosim.fmu`), apply the start values, exchange values in
 initialization mode until they are consistent, step with the scheme's stepper on the base-step
 grid and hand each output point to the observers (CSV recorder, in-memory recorder, summary).
 """
@@ -27,7 +27,7 @@ import numpy as np
 from cosim.algorithm import Algorithm, FixedStep, Rollback, Scheme, Stepper
 from cosim.build import check_fmu_dir, default_fmu_dir, ensure_fmus
 from cosim.errors import CosimError
-from cosim.fmu import FmuSlave, _Logger, _read_md
+from cosim.fmu import FmuSlave, Loggers, _read_md, make_slave
 from cosim.recorder import CsvRecorder, MemoryRecorder, Observer
 from cosim.settings import ResolvedRun, RunSettings
 from cosim.structure import System, load_system
@@ -175,7 +175,7 @@ class Execution:
         csv = CsvRecorder(out) if out is not None else None
         mem = MemoryRecorder() if keep else None
         obs: List[Observer] = [o for o in (csv, mem) if o is not None] + list(observers)
-        logger = _Logger()
+        loggers = Loggers()
         names = r.system.names()
         slaves: List[FmuSlave] = []
         unzipped: Dict[Path, str] = {}
@@ -191,8 +191,8 @@ class Execution:
                     except Exception as e:
                         raise CosimError(f"{n}: FMU file {p} is corrupt ({e})") from None
                 try:
-                    slaves.append(FmuSlave(n, p, self.descriptions[n], unzipped[p], r.outputs[n],
-                                           r.inputs[n], logger))
+                    slaves.append(make_slave(n, p, self.descriptions[n], unzipped[p], r.outputs[n],
+                                             r.inputs[n], loggers))
                 except Exception as e:
                     raise CosimError(f"{n}: FMU file {p} cannot be loaded ({e})", instance=n) from None
             algo = Algorithm(slaves, r.links, r.decimations, r.scheme, r.order)
@@ -201,12 +201,10 @@ class Execution:
             for p in r.system.parameters:
                 slaves[names.index(p.component)].set_start(p)
             for s in slaves:
-                s.call("fmi2SetupExperiment", s.fmu.setupExperiment, None, r.start, r.stop, t=r.start)
-                s.call("fmi2EnterInitializationMode", s.fmu.enterInitializationMode, t=r.start)
-                s.time = r.start
+                s.enter_initialization(r.start, r.stop)
             stats["init_sweeps"] = algo.initialize(r.start)
             for s in slaves:
-                s.call("fmi2ExitInitializationMode", s.fmu.exitInitializationMode, t=r.start)
+                s.exit_initialization()
 
             full = [o for o in obs if getattr(o, "wants_all", False)]
             part = [o for o in obs if not getattr(o, "wants_all", False)]

@@ -1,5 +1,6 @@
-"""The FMU adapter: one fmpy ``FMU2Slave`` seen through the :class:`cosim.algorithm.Slave`
-interface, the FMI logger shared by all instances, and the model-description reader."""
+"""The FMU adapters: one fmpy ``FMU2Slave`` (:class:`FmuSlave`) or ``FMU3Slave`` (:class:`FmuSlave3`)
+seen through the :class:`cosim.algorithm.Slave` interface, the FMI loggers shared by all instances,
+and the model-description reader. :func:`make_slave` picks the adapter from the model description."""
 from __future__ import annotations
 
 import ctypes
@@ -46,7 +47,9 @@ class _Logger:
 
 
 class FmuSlave:
-    """One FMU instance seen through the :class:`cosim.algorithm.Slave` interface."""
+    """One FMI 2.0 FMU instance seen through the :class:`cosim.algorithm.Slave` interface."""
+
+    fmi_version = 2
 
     def __init__(self, name: str, path: Path, md, unzipdir: str, outputs: Sequence[str],
                  inputs: Sequence[str], logger: _Logger):
@@ -102,6 +105,15 @@ class FmuSlave:
             return fn(*args)
         except FMICallException as e:
             raise self._fail(what, e, t) from None
+
+    def enter_initialization(self, start: float, stop: Optional[float]):
+        """setupExperiment and enterInitializationMode."""
+        self.call("fmi2SetupExperiment", self.fmu.setupExperiment, None, start, stop, t=start)
+        self.call("fmi2EnterInitializationMode", self.fmu.enterInitializationMode, t=start)
+        self.time = start
+
+    def exit_initialization(self):
+        self.call("fmi2ExitInitializationMode", self.fmu.exitInitializationMode, t=self.time)
 
     def set_start(self, binding: ParameterBinding):
         vr = [variables(self.md)[binding.variable].valueReference]
@@ -190,6 +202,178 @@ class FmuSlave:
             self.component = None
 
 
+class _Logger3:
+    """The FMI 3.0 log-message callback for all instances (the instance environment is a key)."""
+
+    def __init__(self):
+        from fmpy.fmi3 import fmi3LogMessageCallback
+
+        self.messages: Dict[str, deque] = {}
+        self._names: Dict[int, str] = {}
+        self.callback = fmi3LogMessageCallback(self._log)
+
+    def _log(self, env, status, category, message):
+        if status >= 1:  # warning and worse
+            name = self._names.get(env or 0, "?")
+            self.messages.setdefault(name, deque(maxlen=5)).append(
+                (STATUS[status] if 0 <= status < len(STATUS) else str(status),
+                 message.decode("utf-8", "replace") if message else ""))
+
+    def last(self, instance: str) -> str:
+        q = self.messages.get(instance)
+        return q[-1][1] if q else ""
+
+
+class FmuSlave3(FmuSlave):
+    """One FMI 3.0 FMU instance (fmpy ``FMU3Slave``) seen through the same interface: Float64 values,
+    ``fmi3DoStep`` with its flags (an early return or a request to terminate is an error here: this
+    master takes whole steps and has no event mode)."""
+
+    fmi_version = 3
+
+    def __init__(self, name: str, path: Path, md, unzipdir: str, outputs: Sequence[str],
+                 inputs: Sequence[str], logger: "_Logger3"):
+        from fmpy.fmi3 import FMU3Slave, fmi3Boolean, fmi3Float64
+
+        self.name = name
+        self.path = Path(path)
+        self.md = md
+        self.logger = logger
+        self.model = md.modelName
+        vinfo = variables(md)
+        self.output_names = list(outputs)
+        self.input_names = list(inputs)
+        self._out_vr = [vinfo[n].valueReference for n in outputs]
+        self._in_vr = [vinfo[n].valueReference for n in inputs]
+        pos = {n: k for k, n in enumerate(inputs)}
+        deps_by_name = {o.variable.name: o.dependencies for o in md.outputs}
+        self.deps = []
+        for n in outputs:
+            d = deps_by_name.get(n)
+            self.deps.append(None if d is None else tuple(pos[v.name] for v in d if v.name in pos))
+        self.fmu = FMU3Slave(guid=md.guid, unzipDirectory=unzipdir,
+                             modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+        fns = self.fmu._functions
+        self._c_get, self._c_set, self._c_step = fns["fmi3GetFloat64"], fns["fmi3SetFloat64"], fns["fmi3DoStep"]
+        self._flags = [fmi3Boolean(), fmi3Boolean(), fmi3Boolean()]
+        self._last = fmi3Float64()
+        self._flag_refs = [ctypes.byref(f) for f in self._flags] + [ctypes.byref(self._last)]
+        self._get_bufs = {}
+        self._set_bufs = {}
+        self.component = None
+        self.time = None
+
+    def instantiate(self):
+        from fmpy.fmi3 import fmi3Boolean, fmi3InstanceEnvironment, fmi3IntermediateUpdateCallback, fmi3ValueReference
+
+        key = id(self)
+        self.logger._names[key] = self.name
+        self._no_vrs = (fmi3ValueReference * 0)()
+        self._intermediate = fmi3IntermediateUpdateCallback()
+        self.fmu.logMessage = self.logger.callback
+        resources = str(Path(self.fmu.unzipDirectory) / "resources") + "/"
+        self.fmu.component = self.fmu.fmi3InstantiateCoSimulation(
+            self.name.encode("utf-8"), self.md.guid.encode("utf-8"), resources.encode("utf-8"),
+            fmi3Boolean(False), fmi3Boolean(True), fmi3Boolean(False), fmi3Boolean(False),
+            self._no_vrs, 0, fmi3InstanceEnvironment(key), self.logger.callback, self._intermediate)
+        if not self.fmu.component:
+            last = self.logger.last(self.name)
+            raise CosimError(f"{self.name} ({self.path.name}): instantiation failed"
+                             + (f": {last}" if last else ""), instance=self.name)
+        self.component = self.fmu.component
+
+    def enter_initialization(self, start: float, stop: Optional[float]):
+        self.call("fmi3EnterInitializationMode", self.fmu.enterInitializationMode, None, start, stop, t=start)
+        self.time = start
+
+    def exit_initialization(self):
+        self.call("fmi3ExitInitializationMode", self.fmu.exitInitializationMode, t=self.time)
+
+    def set_start(self, binding: ParameterBinding):
+        v = next(v for v in self.md.modelVariables if v.name == binding.variable)
+        fn = {"Float64": self.fmu.setFloat64, "Float32": self.fmu.setFloat32, "Int32": self.fmu.setInt32,
+              "Int64": self.fmu.setInt64, "Boolean": self.fmu.setBoolean, "String": self.fmu.setString}.get(v.type)
+        if fn is None:
+            raise CosimError(f"{self.name}.{binding.variable}: start values of FMI 3.0 type {v.type} are not supported")
+        self.call(f"setting {binding.variable} = {binding.value!r}", fn, [v.valueReference], [binding.value])
+
+    def bind_get(self, idx, out: Optional[np.ndarray] = None):
+        n = len(idx)
+        vr = (ctypes.c_uint * n)(*[self._out_vr[k] for k in idx])
+        if out is None:
+            buf = (ctypes.c_double * n)()
+            view = np.frombuffer(buf, dtype=np.float64)
+        else:
+            assert out.dtype == np.float64 and out.flags.c_contiguous and len(out) == n
+            buf = (ctypes.c_double * n).from_address(out.ctypes.data)
+            view = out
+        c_get, comp, fail = self._c_get, self.component, self._fail
+
+        def read():
+            st = c_get(comp, vr, n, buf, n)
+            if st > 1:
+                raise fail("fmi3GetFloat64", st, self.time) from None
+            return view
+        return read
+
+    def bind_set(self, idx):
+        n = len(idx)
+        vr = (ctypes.c_uint * n)(*[self._in_vr[k] for k in idx])
+        buf = (ctypes.c_double * n)()
+        c_set, comp, fail = self._c_set, self.component, self._fail
+
+        def write():
+            st = c_set(comp, vr, n, buf, n)
+            if st > 1:
+                raise fail("fmi3SetFloat64", st, self.time) from None
+        return write, np.frombuffer(buf, dtype=np.float64)
+
+    def do_step(self, t, h):
+        st = self._c_step(self.component, t, h, 0, *self._flag_refs)
+        if st > 1:
+            raise self._fail(f"fmi3DoStep (h = {h:.10g} s)", st, t) from None
+        if self._flags[1].value or self._flags[2].value:
+            what = "asked to terminate" if self._flags[1].value else f"returned early at t = {self._last.value!r} s"
+            raise CosimError(f"{self.name} ({self.path.name}): fmi3DoStep at t = {t:.10g} s {what}",
+                             instance=self.name, time=t, status="error")
+        self.time = t + h
+
+    def get_state(self):
+        return self.call("fmi3GetFMUState", self.fmu.getFMUState, t=self.time), self.time
+
+    def set_state(self, saved):
+        self.call("fmi3SetFMUState", self.fmu.setFMUState, saved[0], t=saved[1])
+        self.time = saved[1]
+
+    def free_state(self, saved):
+        self.call("fmi3FreeFMUState", self.fmu.freeFMUState, saved[0], t=self.time)
+
+
+class Loggers:
+    """The FMI 2.0 and 3.0 loggers of one run, made when first needed."""
+
+    def __init__(self):
+        self._by_version: Dict[int, object] = {}
+
+    def for_version(self, version: int):
+        if version not in self._by_version:
+            self._by_version[version] = _Logger3() if version == 3 else _Logger()
+        return self._by_version[version]
+
+
+def fmi_version(md) -> int:
+    """3 for an FMI 3.0 model description, else 2."""
+    return 3 if str(md.fmiVersion).startswith("3") else 2
+
+
+def make_slave(name: str, path: Path, md, unzipdir: str, outputs: Sequence[str], inputs: Sequence[str],
+               loggers: Loggers) -> FmuSlave:
+    """The adapter for the FMU's standard (FMI 2.0: :class:`FmuSlave`, FMI 3.0: :class:`FmuSlave3`)."""
+    v = fmi_version(md)
+    cls = FmuSlave3 if v == 3 else FmuSlave
+    return cls(name, path, md, unzipdir, outputs, inputs, loggers.for_version(v))
+
+
 def _read_md(path: Path, instance: str):
     from fmpy import read_model_description
 
@@ -203,6 +387,6 @@ def _read_md(path: Path, instance: str):
         raise CosimError(f"{instance}: FMU file {path} is corrupt ({str(e).splitlines()[0] if str(e) else type(e).__name__})") from None
     if md.coSimulation is None:
         raise CosimError(f"{instance}: FMU {path} does not support co-simulation")
-    if md.fmiVersion != "2.0":
-        raise CosimError(f"{instance}: FMU {path} is FMI {md.fmiVersion}; this master runs FMI 2.0")
+    if md.fmiVersion not in ("2.0", "3.0"):
+        raise CosimError(f"{instance}: FMU {path} is FMI {md.fmiVersion}; this master runs FMI 2.0 and 3.0")
     return md

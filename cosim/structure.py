@@ -301,10 +301,19 @@ def variables(md) -> Dict[str, VariableInfo]:
     Returns
     -------
     dict of str to VariableInfo
-        Value reference, type, causality, variability and start text of each variable.
+        Value reference, type, causality, variability and start text of each variable. The type is
+        FMI 2.0's and SSP's (Real, Integer, Boolean, String): an FMI 3.0 Float64 is a Real, an Int32
+        an Integer.
     """
-    return {v.name: VariableInfo(v.name, v.valueReference, v.type, v.causality, v.variability, v.start)
+    return {v.name: VariableInfo(v.name, v.valueReference, FMI3_TYPES.get(v.type, v.type), v.causality,
+                                 v.variability, v.start)
             for v in md.modelVariables}
+
+
+#: FMI 3.0 types by the FMI 2.0 / SSP type they are connected and set as.
+FMI3_TYPES = {"Float64": "Real", "Float32": "Real", "Int8": "Integer", "UInt8": "Integer", "Int16": "Integer",
+              "UInt16": "Integer", "Int32": "Integer", "UInt32": "Integer", "Int64": "Integer",
+              "UInt64": "Integer"}
 
 
 def validate(system: System, descriptions: Dict[str, object]) -> None:

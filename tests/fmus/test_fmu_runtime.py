@@ -209,7 +209,7 @@ def test_two_builds_side_by_side(fmu_dir, tmp_path):
     assert h == [86000.0, 90000.0, 86000.0]
     mods = re.search(r"^MODS (.*)$", r.stdout, re.M).group(1).split()
     packages = sorted([_package(fmu_dir / "HfvPlant.fmu"), _package(other)])
-    assert len(mods) == 2 and all(m.startswith(p + "_") for m, p in zip(mods, packages)), (mods, packages)
+    assert mods == packages, (mods, packages)  # two builds: two guids, two package names
 
 
 _SOURCE_IMPORTED = """
