@@ -164,9 +164,9 @@ class RunSettings:
                 raise CosimError(f"order {','.join(self.order)}: expected each of {', '.join(names)} once")
             order = tuple(names.index(o) for o in self.order)
 
-        # the variables the master reads (every Real output) and sets (the connected inputs)
+        # the variables the master reads (every Real / FMI 3.0 Float64 output) and sets (the connected inputs)
         outputs = {n: [v.name for v in descriptions[n].modelVariables
-                       if v.causality == "output" and v.type == "Real"] for n in names}
+                       if v.causality == "output" and v.type in ("Real", "Float64")] for n in names}
         inputs: Dict[str, List[str]] = {n: [] for n in names}
         for c in resolved_system.connections:
             if c.end_connector not in inputs[c.end_element]:

@@ -92,12 +92,20 @@ def release_py_state(resources, model):
     nothing to release. Only when the interpreter's main thread is the process's main thread: then
     the keeper's worker thread has already ended (it starts Python only if nobody else did) and
     destroying it just joins that thread. Where pythonfmu started Python itself (a C host), its
-    worker holds the interpreter until exit and is left alone."""
+    worker holds the interpreter until exit and is left alone.
+
+    pythonfmu3 0.3.4 keeps the same static with the same destructor (``PySlaveInstance.cpp``), so its
+    FMUs (binaries under ``x86_64-linux``) get the same release; the binary is looked up in the
+    instance's own FMU folder, whichever standard it is."""
     if not sys.platform.startswith("linux") or threading.main_thread().native_id != os.getpid():
         return
     import ctypes
 
-    path = os.path.join(os.path.dirname(os.path.abspath(resources)), "binaries", "linux64", model + ".so")
+    root = os.path.join(os.path.dirname(os.path.abspath(resources)), "binaries")
+    path = next((p for p in (os.path.join(root, platform, model + ".so") for platform in ("linux64", "x86_64-linux"))
+                 if os.path.isfile(p)), None)
+    if path is None:
+        return
     try:
         binary = ctypes.CDLL(path)  # already loaded by the host: the same handle
         finalize = binary.finalizePythonInterpreter
