@@ -136,11 +136,23 @@ def build_fmus(out: Path | str | None = None, names=None, source: Path | str | N
     return built
 
 
-def default_fmu_dir(system_path) -> Optional[Path]:
-    """``build/fmus`` for the shipped system, None (sources relative to the .ssd) otherwise."""
+def default_fmu_dir(system_path, fmi_version: Optional[int] = None) -> Optional[Path]:
+    """``build/fmus`` (``build/fmus3`` for FMI 3.0) for the shipped system, None (sources relative to
+    the .ssd) otherwise."""
     if system_path is None or Path(system_path).resolve() == DEFAULT_SSD.resolve():
-        return Path(DEFAULT_OUT)
+        return default_out(fmi_version or 2)
     return None
+
+
+def check_fmi_version(descriptions, paths, fmi_version: Optional[int]) -> None:
+    """Refuse an FMU of another standard than ``fmi_version`` (None: any), naming it."""
+    if fmi_version is None:
+        return
+    for name, md in descriptions.items():
+        found = 3 if str(md.fmiVersion).startswith("3") else 2
+        if found != fmi_version:
+            raise CosimError(f"{name}: FMU {paths[name]} is FMI {md.fmiVersion}, expected FMI {fmi_version}.0 "
+                             f"(build them with `hfv-cosim build --fmi-version {fmi_version} --out DIR`)")
 
 
 def check_fmu_dir(system: System, fmu_dir: Path) -> None:
@@ -154,8 +166,9 @@ def check_fmu_dir(system: System, fmu_dir: Path) -> None:
 
 
 def ensure_fmus(system: System, fmu_dir: Optional[Path], check_stale: bool = False,
-                log=lambda msg: print(msg, file=sys.stderr)) -> None:
-    """Build the project's FMUs the system needs when they are missing (or stale) in ``fmu_dir``.
+                log=lambda msg: print(msg, file=sys.stderr), fmi_version: int = 2) -> None:
+    """Build the project's FMUs the system needs when they are missing (or stale) in ``fmu_dir``,
+    for FMI ``fmi_version``.
 
     The FMUs are built into a temporary folder beside ``fmu_dir`` and moved in with an atomic
     rename, so another process reading ``fmu_dir`` never sees a half-written file.
@@ -178,16 +191,18 @@ def ensure_fmus(system: System, fmu_dir: Optional[Path], check_stale: bool = Fal
     for model in need:
         if not (root / FMU_SOURCES[model]).is_file():
             raise CosimError(f"cannot build {model}: source {root / FMU_SOURCES[model]} not found")
-    log(f"hfv-cosim: building {', '.join(need)} into {fmu_dir} (missing or older than fmus/)")
+    log(f"hfv-cosim: building {', '.join(need)}{' (FMI 3.0)' if fmi_version == 3 else ''} into {fmu_dir} "
+        "(missing or older than fmus/)")
     fmu_dir.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix=".build-", dir=fmu_dir) as tmp:
-        for model, path in build_fmus(tmp, names=need).items():
+        for model, path in build_fmus(tmp, names=need, fmi_version=fmi_version).items():
             os.replace(path, fmu_dir / Path(path).name)
 
 
-def ensure_default_fmus() -> Path:
-    """The shipped system's FMUs in ``build/fmus``, built first when missing or older than ``fmus/``."""
+def ensure_default_fmus(fmi_version: int = 2) -> Path:
+    """The shipped system's FMUs in ``build/fmus`` (FMI 3.0: ``build/fmus3``), built first when
+    missing or older than ``fmus/``."""
     system, _ = load_system(None)  # an .ssd: no folder to clean up
-    fmu_dir = Path(DEFAULT_OUT)
-    ensure_fmus(system, fmu_dir, check_stale=True)
+    fmu_dir = default_out(fmi_version)
+    ensure_fmus(system, fmu_dir, check_stale=True, fmi_version=fmi_version)
     return fmu_dir

@@ -1,4 +1,4 @@
-"""hfv-cosim: FMI 2.0 co-simulation of the global neural DSC of a hypersonic flight vehicle.
+"""hfv-cosim: FMI 2.0 / 3.0 co-simulation of the global neural DSC of a hypersonic flight vehicle.
 
 Every command is listed below with its purpose; ``hfv-cosim COMMAND --help`` gives its options.
 
@@ -17,7 +17,7 @@ from cosim.studies.scenario import DESIGNS
 def _cmd_build(args) -> int:
     from cosim.build import build_fmus
 
-    for name, path in build_fmus(args.out).items():
+    for name, path in build_fmus(args.out, fmi_version=args.fmi_version).items():
         print(f"{name}: {path}")
     return 0
 
@@ -56,7 +56,7 @@ def _settings(args):
 def _execution(args):
     from cosim.execution import Execution
 
-    return Execution(args.system, _settings(args), fmu_dir=args.fmus, build="stale")
+    return Execution(args.system, _settings(args), fmu_dir=args.fmus, build="stale", fmi_version=args.fmi_version)
 
 
 def _cmd_run(args) -> int:
@@ -123,7 +123,7 @@ def _cmd_describe(args) -> int:
             from cosim.build import FMU_SOURCES, ensure_default_fmus
 
             if args.fmus is None:
-                d = ensure_default_fmus()
+                d = ensure_default_fmus(args.fmi_version)
             else:
                 from cosim.build import check_fmu_dir
                 from cosim.structure import load_system
@@ -162,6 +162,9 @@ def _add_system_options(p: argparse.ArgumentParser, scheme: bool = True) -> None
                    "(default: the shipped SystemStructure.ssd: plant, gndsc, pid)")
     g.add_argument("--fmus", metavar="DIR", help="folder with the FMU files (default for the shipped system: "
                    "build/fmus, built first when missing or older than fmus/)")
+    g.add_argument("--fmi-version", type=int, choices=(2, 3), help="the FMUs' standard: 3 takes the shipped "
+                   "system's FMUs from build/fmus3 (FMI 3.0, built first when missing or stale); with --fmus, "
+                   "an FMU of the other standard is refused (default: build/fmus, either standard accepted)")
     g.add_argument("--design", choices=("indirect", "direct"), help="GNDSC design: gndsc.design = 1 | 2 "
                    "(default: the system's, indirect)")
     g.add_argument("--no-switching", action="store_true", help="gndsc.switching = false (NN always on)")
@@ -190,9 +193,12 @@ def make_parser() -> argparse.ArgumentParser:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     b = sub.add_parser("build", help="build HfvPlant.fmu, GndscController.fmu and VelocityPid.fmu",
-                       description="Build the three FMUs with pythonfmu; each carries documentation/index.html "
+                       description="Build the three FMUs with pythonfmu (FMI 2.0) or pythonfmu3 (FMI 3.0) from the same "
+                       "sources; each carries documentation/index.html "
                        "(what it is, its variables, the equations it implements).")
-    b.add_argument("--out", default="build/fmus", help="output folder (default build/fmus)")
+    b.add_argument("--fmi-version", type=int, choices=(2, 3), default=2,
+                   help="2: FMI 2.0 with pythonfmu (default); 3: FMI 3.0 with pythonfmu3")
+    b.add_argument("--out", help="output folder (default build/fmus; build/fmus3 with --fmi-version 3)")
     b.set_defaults(func=_cmd_build)
 
     r = sub.add_parser("run", help="run the co-simulation (default: the paper's nominal scenario)",
@@ -221,6 +227,8 @@ def make_parser() -> argparse.ArgumentParser:
     d.add_argument("fmu", nargs="*", metavar="FMU", help="FMU files (default: the three FMUs of this project, "
                    "built into build/fmus first when missing or stale)")
     d.add_argument("--fmus", metavar="DIR", help="folder of the project's FMUs (instead of build/fmus)")
+    d.add_argument("--fmi-version", type=int, choices=(2, 3), default=2,
+                   help="3: the FMI 3.0 set in build/fmus3 (default 2: build/fmus)")
     d.add_argument("--format", choices=("markdown", "csv"), default="markdown", help="output format (default markdown)")
     d.set_defaults(func=_cmd_describe)
 

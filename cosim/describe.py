@@ -62,8 +62,12 @@ def variable_table(fmu: Path | str) -> Tuple[str, List[str], List[List[str]]]:
             if child.get("unit"):
                 type_units[t.get("name")] = child.get("unit")
     raw = []
-    for sv in root.iterfind("ModelVariables/ScalarVariable"):
-        el = next((c for c in sv if c.tag in TYPES), None)
+    if root.get("fmiVersion", "").startswith("3"):  # FMI 3.0: the element is the type, attributes on it
+        pairs = [(el, el) for el in root.iterfind("ModelVariables/*")]
+    else:
+        pairs = [(sv, next((c for c in sv if c.tag in TYPES), None))
+                 for sv in root.iterfind("ModelVariables/ScalarVariable")]
+    for sv, el in pairs:
         attrs = dict(el.attrib) if el is not None else {}
         unit = attrs.get("unit") or type_units.get(attrs.get("declaredType"), "")
         raw.append({"name": sv.get("name", ""), "causality": sv.get("causality", "local"),

@@ -25,7 +25,7 @@ from typing import Dict, List, Mapping, Optional, Sequence
 import numpy as np
 
 from cosim.algorithm import Algorithm, FixedStep, Rollback, Scheme, Stepper
-from cosim.build import check_fmu_dir, default_fmu_dir, ensure_fmus
+from cosim.build import check_fmi_version, check_fmu_dir, default_fmu_dir, ensure_fmus
 from cosim.errors import CosimError
 from cosim.fmu import FmuSlave, Loggers, _read_md, make_slave
 from cosim.recorder import CsvRecorder, MemoryRecorder, Observer
@@ -79,6 +79,10 @@ class Execution:
         when missing (True), also when older than the sources in ``fmus/`` ("stale", as
         ``hfv-cosim run`` does), or never (False). A given ``fmu_dir`` is never built into: a
         folder that lacks an FMU is an error naming the files and the build command.
+    fmi_version : 2, 3 or None
+        The standard of the FMUs: 3 takes the shipped system's FMUs from ``build/fmus3`` (FMI 3.0,
+        built there when needed); 2 or 3 refuses an FMU of the other standard. None (default):
+        ``build/fmus``, and FMUs of either standard, mixed as they come.
 
     Attributes
     ----------
@@ -92,7 +96,7 @@ class Execution:
     """
 
     def __init__(self, system: Optional[System | str | Path] = None, settings: Optional[RunSettings] = None, *,
-                 fmu_dir=None, build: bool | str = True, **keywords):
+                 fmu_dir=None, build: bool | str = True, fmi_version: Optional[int] = None, **keywords):
         if "set" in keywords:
             if "start_values" in keywords:
                 raise CosimError("give either set or start_values, not both")
@@ -112,9 +116,9 @@ class Execution:
         else:
             sysobj, self._tmp = load_system(system)
             if fmu_dir is None:
-                fmu_dir = default_fmu_dir(system)
+                fmu_dir = default_fmu_dir(system, fmi_version)
                 if build and fmu_dir is not None:
-                    ensure_fmus(sysobj, fmu_dir, check_stale=(build == "stale"))
+                    ensure_fmus(sysobj, fmu_dir, check_stale=(build == "stale"), fmi_version=fmi_version or 2)
         self.fmu_dir = Path(fmu_dir) if fmu_dir is not None else None
         self.paths = {c.name: sysobj.fmu_path(c, self.fmu_dir) for c in sysobj.components}
         self.descriptions = {}
@@ -122,6 +126,7 @@ class Execution:
             if self.fmu_dir is not None and not self.paths[c.name].is_file():
                 check_fmu_dir(sysobj, self.fmu_dir)
             self.descriptions[c.name] = _read_md(self.paths[c.name], c.name)
+        check_fmi_version(self.descriptions, self.paths, fmi_version)
         # resolve: every check of the settings against the system, once
         self.resolved: ResolvedRun = settings.resolve(sysobj, self.descriptions)
 
@@ -279,7 +284,7 @@ def run(system: Optional[System | str | Path] = None, settings: Optional[RunSett
         set: Optional[Mapping[str, object] | Sequence[str]] = None,
         start_values: Optional[Mapping[str, object] | Sequence[str]] = None, record: Optional[Sequence[str]] = None,
         rollback_tol: Optional[float] = None, min_step: Optional[float] = None,
-        rollback_strict: bool = False) -> Result:
+        rollback_strict: bool = False, fmi_version: Optional[int] = None) -> Result:
     """Run a co-simulation and return the recorded result.
 
     Either give the settings as one record, ``cosim.run(settings=RunSettings(stop=10.0))``, or as
@@ -304,6 +309,8 @@ def run(system: Optional[System | str | Path] = None, settings: Optional[RunSett
     build : bool or "stale"
         Build the project's FMUs into ``build/fmus`` for the shipped system when missing (True),
         also when older than ``fmus/`` ("stale"), or never (False).
+    fmi_version : 2, 3 or None
+        The FMUs' standard (see :class:`Execution`): 3 runs the FMI 3.0 set from ``build/fmus3``.
     step : float, optional
         Base communication step [s] (default: the system's, else 0.01).
     fmu_steps : mapping of str to float, optional
@@ -351,7 +358,7 @@ def run(system: Optional[System | str | Path] = None, settings: Optional[RunSett
     elif any(v is not None for k, v in keywords.items() if k not in ("scheme", "rollback_strict")) or \
             Scheme(scheme) is not Scheme.DEPENDENCY or rollback_strict:
         raise CosimError("give either settings=RunSettings(...) or setting keywords, not both")
-    ex = Execution(system, settings, fmu_dir=fmu_dir, build=build)
+    ex = Execution(system, settings, fmu_dir=fmu_dir, build=build, fmi_version=fmi_version)
     try:
         return ex.run(out=out, observers=observers, keep=keep, progress=progress)
     finally:
