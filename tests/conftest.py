@@ -9,3 +9,11 @@ def fmu_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("fmus")
     build_fmus(out)
     return out
+
+
+@pytest.fixture(scope="session")
+def fmu3_dir(tmp_path_factory):
+    """The same three FMUs as FMI 3.0 (pythonfmu3), built once per session."""
+    out = tmp_path_factory.mktemp("fmus3")
+    build_fmus(out, fmi_version=3)
+    return out
