@@ -298,6 +298,8 @@ def add_subcommand(sub) -> None:
     p.add_argument("--serial", action="store_true", help="run in this process, one case after another (no Dask)")
     p.add_argument("--fmus", metavar="DIR", help="folder with the FMU files (default build/fmus, built when missing "
                    "or older than fmus/)")
+    p.add_argument("--fmi-version", type=int, choices=(2, 3), default=2,
+                   help="without --fmus: 3 runs the FMI 3.0 set in build/fmus3 (default 2: build/fmus)")
     p.add_argument("--out", default="out/campaign", metavar="DIR",
                    help="output folder: campaign.csv, campaign.png, histograms.png (default out/campaign)")
     p.add_argument("--no-plot", action="store_true", help="no figures")
@@ -330,7 +332,7 @@ def command(args) -> int:
         if fmu_dir is None:
             from cosim.build import ensure_default_fmus
 
-            fmu_dir = ensure_default_fmus()
+            fmu_dir = ensure_default_fmus(args.fmi_version)
         cases = typed_cases(cases, fmu_dir, args.stop, args.step)
     except CosimError as e:
         print(f"{prog}: error: {e}", file=sys.stderr)

@@ -497,6 +497,8 @@ def add_subcommand(sub) -> None:
     p.add_argument("--settle", type=float, default=SETTLE, metavar="T",
                    help=f"start of the settled window for the t >= T errors [s] (default {SETTLE:g})")
     p.add_argument("--fmus", metavar="DIR", help="folder with the FMU files (default build/fmus, built when missing)")
+    p.add_argument("--fmi-version", type=int, choices=(2, 3), default=2,
+                   help="without --fmus: 3 runs the FMI 3.0 set in build/fmus3 (default 2: build/fmus)")
     p.add_argument("--jobs", type=int, default=2, metavar="N", help="runs in parallel processes (default 2)")
     p.add_argument("--out", default="out/sensitivity", metavar="DIR", help="CSV and PNG folder (default out/sensitivity)")
     p.add_argument("--markdown", action="store_true", help="print the tables as Markdown")
@@ -528,7 +530,7 @@ def command(args) -> int:
         if fmu_dir is None:
             from cosim.build import ensure_default_fmus
 
-            fmu_dir = ensure_default_fmus()
+            fmu_dir = ensure_default_fmus(args.fmi_version)
         else:
             from cosim.build import check_fmu_dir
             from cosim.structure import load_system
