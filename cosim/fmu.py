@@ -55,6 +55,19 @@ class FmuSlave:
                  inputs: Sequence[str], logger: _Logger):
         from fmpy.fmi2 import FMU2Slave
 
+        self._describe(name, path, md, outputs, inputs, logger)
+        self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipdir,
+                             modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+        # the C functions fmpy wraps, called directly (status checked here: > fmi2Warning fails)
+        fns = self.fmu._functions
+        self._c_get, self._c_set, self._c_step = fns["fmi2GetReal"], fns["fmi2SetReal"], fns["fmi2DoStep"]
+        self._get_bufs: Dict[Tuple[int, ...], tuple] = {}
+        self._set_bufs: Dict[Tuple[int, ...], tuple] = {}
+        self.component = None
+        self.time = None
+
+    def _describe(self, name, path, md, outputs, inputs, logger):
+        """What both standards' adapters know from the model description."""
         self.name = name
         self.path = Path(path)
         self.md = md
@@ -71,15 +84,6 @@ class FmuSlave:
         for n in outputs:
             d = deps_by_name.get(n)
             self.deps.append(None if d is None else tuple(pos[v.name] for v in d if v.name in pos))
-        self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipdir,
-                             modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
-        # the C functions fmpy wraps, called directly (status checked here: > fmi2Warning fails)
-        fns = self.fmu._functions
-        self._c_get, self._c_set, self._c_step = fns["fmi2GetReal"], fns["fmi2SetReal"], fns["fmi2DoStep"]
-        self._get_bufs: Dict[Tuple[int, ...], tuple] = {}
-        self._set_bufs: Dict[Tuple[int, ...], tuple] = {}
-        self.component = None
-        self.time = None
 
     def _fail(self, what: str, e, t: Optional[float]) -> CosimError:
         """The error of a failed FMI call; ``e`` is fmpy's exception or the returned status."""
@@ -235,22 +239,7 @@ class FmuSlave3(FmuSlave):
                  inputs: Sequence[str], logger: "_Logger3"):
         from fmpy.fmi3 import FMU3Slave, fmi3Boolean, fmi3Float64
 
-        self.name = name
-        self.path = Path(path)
-        self.md = md
-        self.logger = logger
-        self.model = md.modelName
-        vinfo = variables(md)
-        self.output_names = list(outputs)
-        self.input_names = list(inputs)
-        self._out_vr = [vinfo[n].valueReference for n in outputs]
-        self._in_vr = [vinfo[n].valueReference for n in inputs]
-        pos = {n: k for k, n in enumerate(inputs)}
-        deps_by_name = {o.variable.name: o.dependencies for o in md.outputs}
-        self.deps = []
-        for n in outputs:
-            d = deps_by_name.get(n)
-            self.deps.append(None if d is None else tuple(pos[v.name] for v in d if v.name in pos))
+        self._describe(name, path, md, outputs, inputs, logger)
         self.fmu = FMU3Slave(guid=md.guid, unzipDirectory=unzipdir,
                              modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
         fns = self.fmu._functions

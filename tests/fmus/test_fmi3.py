@@ -416,3 +416,29 @@ def test_fmi3_needs_no_pythonfmu(fmu3_dir):
     library pythonfmu cannot be imported: they carry pythonfmu3 and import only the FMI 3.0 mapping."""
     r = _python(_NO_PYTHONFMU, *[fmu3_dir / f"{n}.fmu" for n in NAMES])
     assert r.returncode == 0 and "DONE" in r.stdout, r.stdout + r.stderr
+
+
+def test_time_checks_fmi3(fmu3_dir):
+    """pythonfmu3 0.3.4 does not pass the start time on: the first doStep's communication point is the
+    start (a run from t = 5 s works and equals the FMI 2.0 run), and every later step must start at the
+    FMU's time (a wrong communication point is refused with discard; the FMU stays usable)."""
+    path = fmu3_dir / "VelocityPid.fmu"
+    md = _md(path)
+    log = []
+    s = FMU3Slave(guid=md.guid, unzipDirectory=extract(str(path)), modelIdentifier="VelocityPid", instanceName="p")
+    s.instantiate(loggingOn=True, logMessage=lambda env, status, cat, msg: log.append(msg.decode()))
+    s.enterInitializationMode(startTime=5.0)
+    s.exitInitializationMode()
+    s.doStep(5.0, 0.01)
+    with pytest.raises(FMICallException) as e:
+        s.doStep(5.0, 0.01)
+    assert e.value.status == 2 and any("expected the FMU's current time 5.01 s" in m for m in log)
+    s.doStep(5.01, 0.01)
+    s.terminate()
+    s.freeInstance()
+
+
+def test_start_time_fmi3(fmu_dir, fmu3_dir):
+    """The closed loop from t = 5 s to 6 s: the FMI 3.0 set equals the FMI 2.0 set bit for bit."""
+    kw = dict(start=5.0, stop=6.0, step=0.01)
+    _equal(cosim.run(fmu_dir=fmu_dir, **kw), cosim.run(fmu_dir=fmu3_dir, **kw))
