@@ -308,6 +308,18 @@ def test_cli_run_and_export_fmi3(fmu_dir, fmu3_dir, tmp_path):
     assert "is FMI 2.0, expected FMI 3.0" in r.stderr and "--fmi-version 3" in r.stderr
 
 
+def test_cli_describe_fmi3(fmu_dir, fmu3_dir):
+    """``describe`` reads FMI 3.0 model descriptions: the FMI 2.0 table's rows with Float64/Int32 for
+    Real/Integer, plus the row of ``time``."""
+    r2 = _cli("describe", "--fmus", fmu_dir, "--format", "csv")
+    r3 = _cli("describe", "--fmus", fmu3_dir, "--format", "csv")
+    assert r2.returncode == 0 and r3.returncode == 0, r2.stderr + r3.stderr
+    rows3 = [line for line in r3.stdout.splitlines() if ",time,independent," not in line]
+    assert len(rows3) == len(r3.stdout.splitlines()) - 3  # one time row per FMU
+    conv = [line.replace(",Real,", ",Float64,").replace(",Integer,", ",Int32,") for line in r2.stdout.splitlines()]
+    assert rows3 == conv
+
+
 def test_cli_build_fmi3(tmp_path):
     """``hfv-cosim build --fmi-version 3 --out DIR`` writes the three FMI 3.0 FMUs."""
     r = _cli("build", "--fmi-version", "3", "--out", tmp_path / "f3")
