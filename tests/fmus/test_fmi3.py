@@ -87,7 +87,8 @@ def test_bundle_is_the_same_package_for_fmi3(fmu3_dir):
         init = z.read(f"resources/{entry['package']}/__init__.py").decode()
         loader = z.read("resources/HfvPlant.py").decode()
         model = z.read(f"resources/{entry['package']}/hfv_plant/HfvPlant.py").decode()
-    assert entry["package"].startswith("hfv_cosim_HfvPlant_")
+    assert entry["package"] == "hfv_cosim_HfvPlant_" + entry["guid"].replace("-", "")
+    assert _md(fmu3_dir / "HfvPlant.fmu").guid == entry["guid"]  # the instantiationToken
     assert re.search(r"^FMI_VERSION = 3$", init, re.M) and f"BUILD_GUID = '{entry['guid']}'" in init
     assert "class HfvPlant(Fmi3Slave):" in loader and "from pythonfmu3 import Fmi3Slave" in loader
     assert model == (ROOT / "fmus" / "hfv_plant" / "HfvPlant.py").read_text()  # the same source file
