@@ -378,10 +378,12 @@ print("DONE", flush=True)
 """
 
 
-def _python(code, *args):
+def _python(code, *args, repo=True, cwd=None):
     env = dict(os.environ, PYTHONPATH=str(ROOT))
+    if not repo:  # a fresh interpreter that cannot see this repository
+        env.pop("PYTHONPATH")
     return subprocess.run([sys.executable, "-c", textwrap.dedent(code), *map(str, args)], capture_output=True,
-                          text=True, timeout=300, env=env)
+                          text=True, timeout=300, env=env, cwd=cwd)
 
 
 @pytest.mark.slow
@@ -419,15 +421,16 @@ from fmpy import simulate_fmu
 for path in sys.argv[1:]:
     r = simulate_fmu(path, stop_time=0.05, output_interval=0.01)
     assert len(r) == 6, len(r)
-assert "pythonfmu" not in sys.modules
+assert "pythonfmu" not in sys.modules and "fmus" not in sys.modules
 print("DONE", flush=True)
 """
 
 
-def test_fmi3_needs_no_pythonfmu(fmu3_dir):
-    """The FMI 3.0 FMUs run (fmpy's simulate_fmu, each after the other in one process) where the FMI 2.0
-    library pythonfmu cannot be imported: they carry pythonfmu3 and import only the FMI 3.0 mapping."""
-    r = _python(_NO_PYTHONFMU, *[fmu3_dir / f"{n}.fmu" for n in NAMES])
+def test_fmi3_needs_no_pythonfmu(fmu3_dir, tmp_path):
+    """The FMI 3.0 FMUs run (fmpy's simulate_fmu, each after the other in one process, in a fresh
+    interpreter that cannot see this repository) where the FMI 2.0 library pythonfmu cannot be
+    imported: they carry pythonfmu3 and their own code, and import only the FMI 3.0 mapping."""
+    r = _python(_NO_PYTHONFMU, *[fmu3_dir / f"{n}.fmu" for n in NAMES], repo=False, cwd=tmp_path)
     assert r.returncode == 0 and "DONE" in r.stdout, r.stdout + r.stderr
 
 
