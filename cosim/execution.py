@@ -9,7 +9,7 @@
 :class:`Execution` does it in three stages: *load* the system (default: the shipped
 ``SystemStructure.ssd``) and the FMUs' model descriptions; *resolve* the
 :class:`cosim.settings.RunSettings` against them (every check, once); *run*: instantiate one
-fmpy ``FMU2Slave`` per component (:mod:`cosim.fmu`), apply the start values, exchange values in
+fmpy ``FMU2Slave`` or ``FMU3Slave`` per component (:mod:`cosim.fmu`), apply the start values, exchange values in
 initialization mode until they are consistent, step with the scheme's stepper on the base-step
 grid and hand each output point to the observers (CSV recorder, in-memory recorder, summary).
 """
@@ -25,9 +25,9 @@ from typing import Dict, List, Mapping, Optional, Sequence
 import numpy as np
 
 from cosim.algorithm import Algorithm, FixedStep, Rollback, Scheme, Stepper
-from cosim.build import check_fmu_dir, default_fmu_dir, ensure_fmus
+from cosim.build import check_fmi_version, check_fmu_dir, default_fmu_dir, ensure_fmus
 from cosim.errors import CosimError
-from cosim.fmu import FmuSlave, _Logger, _read_md
+from cosim.fmu import FmuSlave, Loggers, _read_md, make_slave
 from cosim.recorder import CsvRecorder, MemoryRecorder, Observer
 from cosim.settings import ResolvedRun, RunSettings
 from cosim.structure import System, load_system
@@ -79,6 +79,10 @@ class Execution:
         when missing (True), also when older than the sources in ``fmus/`` ("stale", as
         ``hfv-cosim run`` does), or never (False). A given ``fmu_dir`` is never built into: a
         folder that lacks an FMU is an error naming the files and the build command.
+    fmi_version : 2, 3 or None
+        The standard of the FMUs: 3 takes the shipped system's FMUs from ``build/fmus3`` (FMI 3.0,
+        built there when needed); 2 or 3 refuses an FMU of the other standard. None (default):
+        ``build/fmus``, and FMUs of either standard, mixed as they come.
 
     Attributes
     ----------
@@ -92,7 +96,7 @@ class Execution:
     """
 
     def __init__(self, system: Optional[System | str | Path] = None, settings: Optional[RunSettings] = None, *,
-                 fmu_dir=None, build: bool | str = True, **keywords):
+                 fmu_dir=None, build: bool | str = True, fmi_version: Optional[int] = None, **keywords):
         if "set" in keywords:
             if "start_values" in keywords:
                 raise CosimError("give either set or start_values, not both")
@@ -112,9 +116,9 @@ class Execution:
         else:
             sysobj, self._tmp = load_system(system)
             if fmu_dir is None:
-                fmu_dir = default_fmu_dir(system)
+                fmu_dir = default_fmu_dir(system, fmi_version)
                 if build and fmu_dir is not None:
-                    ensure_fmus(sysobj, fmu_dir, check_stale=(build == "stale"))
+                    ensure_fmus(sysobj, fmu_dir, check_stale=(build == "stale"), fmi_version=fmi_version or 2)
         self.fmu_dir = Path(fmu_dir) if fmu_dir is not None else None
         self.paths = {c.name: sysobj.fmu_path(c, self.fmu_dir) for c in sysobj.components}
         self.descriptions = {}
@@ -122,6 +126,7 @@ class Execution:
             if self.fmu_dir is not None and not self.paths[c.name].is_file():
                 check_fmu_dir(sysobj, self.fmu_dir)
             self.descriptions[c.name] = _read_md(self.paths[c.name], c.name)
+        check_fmi_version(self.descriptions, self.paths, fmi_version)
         # resolve: every check of the settings against the system, once
         self.resolved: ResolvedRun = settings.resolve(sysobj, self.descriptions)
 
@@ -175,7 +180,7 @@ class Execution:
         csv = CsvRecorder(out) if out is not None else None
         mem = MemoryRecorder() if keep else None
         obs: List[Observer] = [o for o in (csv, mem) if o is not None] + list(observers)
-        logger = _Logger()
+        loggers = Loggers()
         names = r.system.names()
         slaves: List[FmuSlave] = []
         unzipped: Dict[Path, str] = {}
@@ -191,8 +196,8 @@ class Execution:
                     except Exception as e:
                         raise CosimError(f"{n}: FMU file {p} is corrupt ({e})") from None
                 try:
-                    slaves.append(FmuSlave(n, p, self.descriptions[n], unzipped[p], r.outputs[n],
-                                           r.inputs[n], logger))
+                    slaves.append(make_slave(n, p, self.descriptions[n], unzipped[p], r.outputs[n],
+                                             r.inputs[n], loggers))
                 except Exception as e:
                     raise CosimError(f"{n}: FMU file {p} cannot be loaded ({e})", instance=n) from None
             algo = Algorithm(slaves, r.links, r.decimations, r.scheme, r.order)
@@ -201,12 +206,10 @@ class Execution:
             for p in r.system.parameters:
                 slaves[names.index(p.component)].set_start(p)
             for s in slaves:
-                s.call("fmi2SetupExperiment", s.fmu.setupExperiment, None, r.start, r.stop, t=r.start)
-                s.call("fmi2EnterInitializationMode", s.fmu.enterInitializationMode, t=r.start)
-                s.time = r.start
+                s.enter_initialization(r.start, r.stop)
             stats["init_sweeps"] = algo.initialize(r.start)
             for s in slaves:
-                s.call("fmi2ExitInitializationMode", s.fmu.exitInitializationMode, t=r.start)
+                s.exit_initialization()
 
             full = [o for o in obs if getattr(o, "wants_all", False)]
             part = [o for o in obs if not getattr(o, "wants_all", False)]
@@ -281,7 +284,7 @@ def run(system: Optional[System | str | Path] = None, settings: Optional[RunSett
         set: Optional[Mapping[str, object] | Sequence[str]] = None,
         start_values: Optional[Mapping[str, object] | Sequence[str]] = None, record: Optional[Sequence[str]] = None,
         rollback_tol: Optional[float] = None, min_step: Optional[float] = None,
-        rollback_strict: bool = False) -> Result:
+        rollback_strict: bool = False, fmi_version: Optional[int] = None) -> Result:
     """Run a co-simulation and return the recorded result.
 
     Either give the settings as one record, ``cosim.run(settings=RunSettings(stop=10.0))``, or as
@@ -306,6 +309,8 @@ def run(system: Optional[System | str | Path] = None, settings: Optional[RunSett
     build : bool or "stale"
         Build the project's FMUs into ``build/fmus`` for the shipped system when missing (True),
         also when older than ``fmus/`` ("stale"), or never (False).
+    fmi_version : 2, 3 or None
+        The FMUs' standard (see :class:`Execution`): 3 runs the FMI 3.0 set from ``build/fmus3``.
     step : float, optional
         Base communication step [s] (default: the system's, else 0.01).
     fmu_steps : mapping of str to float, optional
@@ -353,7 +358,7 @@ def run(system: Optional[System | str | Path] = None, settings: Optional[RunSett
     elif any(v is not None for k, v in keywords.items() if k not in ("scheme", "rollback_strict")) or \
             Scheme(scheme) is not Scheme.DEPENDENCY or rollback_strict:
         raise CosimError("give either settings=RunSettings(...) or setting keywords, not both")
-    ex = Execution(system, settings, fmu_dir=fmu_dir, build=build)
+    ex = Execution(system, settings, fmu_dir=fmu_dir, build=build, fmi_version=fmi_version)
     try:
         return ex.run(out=out, observers=observers, keep=keep, progress=progress)
     finally:

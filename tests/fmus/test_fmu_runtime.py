@@ -208,7 +208,8 @@ def test_two_builds_side_by_side(fmu_dir, tmp_path):
     h = [float(x) for x in re.search(r"^H (.*)$", r.stdout, re.M).group(1).split()]
     assert h == [86000.0, 90000.0, 86000.0]
     mods = re.search(r"^MODS (.*)$", r.stdout, re.M).group(1).split()
-    assert mods == sorted([_package(fmu_dir / "HfvPlant.fmu"), _package(other)])
+    packages = sorted([_package(fmu_dir / "HfvPlant.fmu"), _package(other)])
+    assert mods == packages, (mods, packages)  # two builds: two guids, two package names
 
 
 _SOURCE_IMPORTED = """
