@@ -56,6 +56,8 @@ def _stage(source: Path, stage: Path, model: str, guid: str, fmi_version: int = 
     package = bundle_name(model, guid)
     pkg_dir = stage / package
     shutil.copytree(source, pkg_dir, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+    # only the mapping of this standard: the other one imports a library this FMU does not use
+    (pkg_dir / "common" / ("fmi3.py" if fmi_version == 2 else "fmi2.py")).unlink()
     init = pkg_dir / "__init__.py"
     text = init.read_text(encoding="utf-8")
     text, n = re.subn(r"^BUILD_GUID = None$", f"BUILD_GUID = {guid!r}", text, flags=re.M)

@@ -19,7 +19,6 @@ import importlib.util
 import json
 import os
 import sys
-import threading
 import zlib
 
 from pythonfmu import Fmi2Slave
@@ -82,17 +81,17 @@ def load_implementation(resources):
 
 
 def release_py_state(resources, model):
-    """Drop pythonfmu 0.7.0's interpreter keeper (a static ``std::shared_ptr<PyState>`` of the FMU's
-    binary) now, when the host started Python itself.
+    """Make pythonfmu's exit safe: its binary releases its interpreter keeper (a static
+    ``std::shared_ptr<PyState>``) twice at process exit, once as a C++ static and again in its
+    ``__attribute__((destructor))`` ``finalizePythonInterpreter`` (``pyState = nullptr`` on the
+    destroyed object), a write into freed memory ("corrupted double-linked list" aborts).
 
-    At process exit the binary destroys that shared_ptr twice: once as a C++ static, then again in
-    its ``__attribute__((destructor))`` ``finalizePythonInterpreter`` (``pyState = nullptr`` on the
-    destroyed object), which writes into freed memory: "corrupted double-linked list" aborts. Calling
-    the exported ``finalizePythonInterpreter`` here leaves the pointer empty, so both exit paths find
-    nothing to release. Only when the interpreter's main thread is the process's main thread: then
-    the keeper's worker thread has already ended (it starts Python only if nobody else did) and
-    destroying it just joins that thread. Where pythonfmu started Python itself (a C host), its
-    worker holds the interpreter until exit: see :func:`_hold_py_state`.
+    First choice, in any host: one extra use count on the keeper (:func:`_hold_py_state`), so the
+    first release only drops it and the second ends the keeper as pythonfmu means to (in a host
+    without Python that is where the interpreter is finalized). If the binary does not let us find
+    the keeper, and this call runs on the thread that initialized Python (so pythonfmu's own
+    interpreter thread never ran), the exported ``finalizePythonInterpreter`` empties the keeper at
+    once instead: both exit paths then find nothing to release. Otherwise nothing is done.
 
     pythonfmu3 0.3.4 keeps the same static with the same destructor (``PySlaveInstance.cpp``), so its
     FMUs (binaries under ``x86_64-linux``) get the same treatment; the binary is looked up in the
@@ -111,11 +110,25 @@ def release_py_state(resources, model):
         finalize = binary.finalizePythonInterpreter
     except (OSError, AttributeError):
         return
-    if threading.main_thread().native_id == os.getpid():
+    if _hold_py_state(path, ctypes.cast(finalize, ctypes.c_void_p).value):
+        return
+    if _on_the_initializing_thread():  # the host started Python and calls from that thread
         finalize.restype = None
         finalize()
-    else:
-        _hold_py_state(path, ctypes.cast(finalize, ctypes.c_void_p).value)
+
+
+def _on_the_initializing_thread():
+    """True on the thread that initialized the interpreter (CPython allows ``set_wakeup_fd`` only
+    there). ``threading.main_thread()`` cannot tell: it is whichever thread first imported
+    ``threading``, which in an embedded interpreter may be this FMI call's."""
+    import signal
+
+    try:
+        old = signal.set_wakeup_fd(-1)
+    except ValueError:
+        return False
+    signal.set_wakeup_fd(old)
+    return True
 
 
 _HELD = set()  # load addresses of the binaries whose PyState keeper already has its extra count
@@ -126,7 +139,8 @@ def _hold_py_state(path, finalize_address):
     binary's static ``pyState``: the first of its two releases at exit then only drops that count
     and the second one (in ``finalizePythonInterpreter``) ends the interpreter as pythonfmu means
     to, instead of writing into freed memory. The address comes from the binary's ELF symbol table
-    (the variable is file-local); anything unexpected leaves the binary as it is."""
+    (the variable is file-local); anything unexpected leaves the binary as it is. True when the
+    count is held (now or at an earlier instantiation)."""
     import ctypes
     import struct
 
@@ -150,20 +164,21 @@ def _hold_py_state(path, finalize_address):
                 if text in (b"finalizePythonInterpreter", b"_ZN12_GLOBAL__N_17pyStateE"):
                     values[text] = value
         if len(values) != 2:
-            return
+            return False
         base = finalize_address - values[b"finalizePythonInterpreter"]
         if base in _HELD:
-            return
+            return True
         control = ctypes.c_void_p.from_address(base + values[b"_ZN12_GLOBAL__N_17pyStateE"] + 8).value
         if not control:
-            return
+            return False
         use_count = ctypes.c_int.from_address(control + 8)  # after the control block's vtable pointer
         if use_count.value != 1:
-            return
+            return False
         use_count.value += 1  # under the GIL; nothing else holds this pointer
         _HELD.add(base)
+        return True
     except (OSError, ValueError, struct.error):
-        return
+        return False
 
 
 class ENTRY_CLASS(Fmi2Slave):
