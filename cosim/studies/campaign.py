@@ -40,8 +40,8 @@ from cosim.studies.scenario import BACK_AT_ONE, DESIGNS, SETTLE, STATE_BOUNDS
 
 from cosim.studies.campaign_cases import (INITIAL_STATES, PERTURBATIONS, make_cases, parse_grid,  # noqa: F401
                                           parse_range, parse_set, typed_cases)
-from cosim.studies.campaign_report import (COLUMNS_DOC, METRICS, columns_of, plot_campaign, read_csv,  # noqa: F401
-                                           summary_lines, varied, write_csv)
+from cosim.studies.campaign_report import (COLUMNS_DOC, METRICS, CsvAppender, case_columns, cell, columns_of,  # noqa: F401
+                                           plot_campaign, read_csv, resume_rows, summary_lines, varied, write_csv)
 
 RECORD = ["plant.V", "plant.h", "plant.alpha", "plant.gamma", "plant.q", "gndsc.e_h", "pid.e_V",
           "gndsc.delta_e", "pid.Phi", "gndsc.m1", "gndsc.m3"]
@@ -203,6 +203,36 @@ def _local(case: dict, attempt: int, fmu_dir, settings: dict, hook=None) -> dict
 
 
 # ---- the campaign ------------------------------------------------------------------------------
+#: what a Dask worker needs besides the project's own code (which the campaign sends): distribution
+#: -> version; dask and distributed must be the client's versions (filled in by worker_requirements)
+WORKER_PACKAGES = {"numpy": ">=1.26", "scipy": ">=1.11", "fmpy": "==0.3.32", "pythonfmu": "==0.7.0"}
+
+
+def worker_requirements() -> Dict[str, str]:
+    """Distribution -> version specifier every Dask worker must have (with this client's Python
+    minor version): dask and distributed as here, then :data:`WORKER_PACKAGES`."""
+    import dask
+    import distributed
+
+    return {"dask": f"=={dask.__version__}", "distributed": f"=={distributed.__version__}", **WORKER_PACKAGES}
+
+
+def worker_install_line() -> str:
+    """The pip line that makes a worker's environment (Python of the client's minor version)."""
+    req = worker_requirements()
+    pkgs = [f'"dask[distributed]{req.pop("dask")}"'] + [f'"{n}{v}"' for n, v in req.items() if n != "distributed"]
+    return "python%d.%d -m pip install " % sys.version_info[:2] + " ".join(pkgs)
+
+
+def project_packages() -> List[Path]:
+    """The project's own packages a worker gets from the campaign: cosim (the master) and fmus (the
+    FMUs' source, which ``cosim.build`` imports)."""
+    import cosim
+    import fmus
+
+    return [Path(cosim.__file__).resolve().parent, Path(fmus.__file__).resolve().parent]
+
+
 def _fmu_files(fmu_dir) -> List[Path]:
     from cosim.build import check_fmu_dir
     from cosim.structure import load_system
@@ -224,7 +254,8 @@ def _killed_row(case: dict, attempt: int, e: BaseException) -> dict:
 def run_campaign(cases: List[dict], fmu_dir, stop: float, step: float = 0.01, settle: Optional[float] = None,
                  serial: bool = False, scheduler: Optional[str] = None, workers: Optional[int] = None,
                  retries: int = 1, hook: Optional[Callable] = None, progress: Optional[Callable] = None,
-                 info: Optional[dict] = None) -> List[dict]:
+                 info: Optional[dict] = None, worker_timeout: float = 60.0, waiting: Optional[Callable] = None,
+                 on_row: Optional[Callable] = None) -> List[dict]:
     """Run every case (:func:`cosim.studies.runner.run_all`); return the rows in run order.
 
     ``serial``: in this process, one after the other. Otherwise on dask.distributed: an existing
@@ -233,7 +264,16 @@ def run_campaign(cases: List[dict], fmu_dir, stop: float, step: float = 0.01, se
     (a worker that dies loses only the run it was doing). The FMU files are sent with
     ``client.upload_file(load=False)``. A run whose worker died is submitted again up to ``retries``
     times, then reported with its ``KilledWorker`` reason. ``progress(done, total, failed)`` is called
-    after each run; ``info`` (a dict) receives ``workers``, ``wall_s`` and ``scheduler``.
+    after each run and ``on_row(row)`` before it; ``info`` (a dict) receives ``workers``, ``wall_s``
+    and ``scheduler``.
+
+    On Dask every worker is first checked for :func:`worker_requirements` (a worker that lacks one
+    is a :class:`CosimError` naming it, the package and :func:`worker_install_line`) and gets the
+    project's code (:func:`project_packages`) from the client. Without any worker for
+    ``worker_timeout`` seconds: before the first run a :class:`CosimError`; later the campaign stops,
+    returns the rows done and lists the runs not done in ``info["missing"]`` (run numbers) with the
+    reason in ``info["missing_why"]``. ``waiting(seconds, timeout)`` is called while no worker is
+    connected (``seconds`` None once one is).
     """
     from functools import partial
 
@@ -249,6 +289,8 @@ def run_campaign(cases: List[dict], fmu_dir, stop: float, step: float = 0.01, se
     def counted(done, total, row):
         nonlocal failed
         failed += row["status"] != "ok"
+        if on_row:
+            on_row(row)
         if progress:
             progress(done, total, failed)
 
@@ -260,7 +302,15 @@ def run_campaign(cases: List[dict], fmu_dir, stop: float, step: float = 0.01, se
             builds = {f.name: _sha(f) for f in files}
             rows = run_all(partial(_remote, builds=builds, settings=settings, hook=hook), cases, backend="dask",
                            scheduler=scheduler, workers=workers, retries=retries, upload=files,
-                           on_killed=_killed_row, progress=counted, info=info)
+                           on_killed=_killed_row, progress=counted, info=info, requires=worker_requirements(),
+                           install=worker_install_line(), code=project_packages(), worker_timeout=worker_timeout,
+                           waiting=waiting)
+            for k, attempt, e in info.get("retried", []):
+                info.setdefault("notes", []).append(f"run {cases[k]['run']}: its worker died during attempt {attempt} "
+                                                    f"({e.splitlines()[0]}); run again")
+            if info.get("missing"):
+                info["missing"] = [cases[k]["run"] for k in info["missing"]]
+                rows = [r for r in rows if r is not None]
     finally:
         shutil.rmtree(Path(tempfile.gettempdir()) / f"hfv-campaign-{tag}", ignore_errors=True)
     info["wall_s"] = _time.perf_counter() - t0
@@ -296,6 +346,11 @@ def add_subcommand(sub) -> None:
     p.add_argument("--workers", type=int, metavar="N", help="workers of the local cluster (default: the cores)")
     p.add_argument("--retries", type=int, default=1, metavar="K",
                    help="times a run whose worker died is run again before it is reported (default 1)")
+    p.add_argument("--worker-timeout", type=float, default=60.0, metavar="S",
+                   help="seconds to wait while no Dask worker is connected before giving up (default 60): at the "
+                   "start an error, later the runs not done are reported missing (exit status 1)")
+    p.add_argument("--resume", action="store_true", help="continue the campaign in OUT/campaign.csv: the runs "
+                   "already there are kept, the others run (the same runs, same draws, as without interruption)")
     p.add_argument("--serial", action="store_true", help="run in this process, one case after another (no Dask)")
     p.add_argument("--fmus", metavar="DIR", help="folder with the FMU files (default build/fmus, built when missing "
                    "or older than fmus/)")
@@ -324,6 +379,8 @@ def command(args) -> int:
             raise CosimError(f"--workers {args.workers}: expected >= 1")
         if args.retries < 0:
             raise CosimError(f"--retries {args.retries}: expected >= 0")
+        if not (args.worker_timeout > 0 and math.isfinite(args.worker_timeout)):
+            raise CosimError(f"--worker-timeout {args.worker_timeout:g}: expected a number of seconds > 0")
         if args.scheduler and (args.serial or args.workers):
             raise CosimError("--scheduler cannot be combined with --serial or --workers")
         cases = make_cases(args.samples, args.seed, args.spread, [f"plant.{q}" for q in perturb], ranges, grid, fixed)
@@ -333,36 +390,76 @@ def command(args) -> int:
 
             fmu_dir = ensure_default_fmus()
         cases = typed_cases(cases, fmu_dir, args.stop, args.step)
+        out = Path(args.out)
+        path = out / "campaign.csv"
+        kept: List[dict] = []
+        if args.resume and path.is_file():
+            kept = resume_rows(path, cases)
     except CosimError as e:
         print(f"{prog}: error: {e}", file=sys.stderr)
         return 2
     where = "serially" if args.serial else (f"on {args.scheduler}" if args.scheduler else
                                            f"on a local cluster of {args.workers or os.cpu_count()} workers")
-    print(f"{prog}: {len(cases)} runs, 0 to {args.stop:g} s, step {args.step:g} s, {where} -> {args.out}",
+    have = {r["run"] for r in kept}
+    todo = [c for c in cases if c["run"] not in have]
+    resumed = f" ({len(kept)} already in {path}, {len(todo)} to run)" if args.resume else ""
+    print(f"{prog}: {len(cases)} runs{resumed}, 0 to {args.stop:g} s, step {args.step:g} s, {where} -> {args.out}",
           file=sys.stderr)
     tty = (not args.quiet) and sys.stderr.isatty()
+    base = len(kept)
 
     def progress(done, total, failed):
         if tty:
-            print(f"\r{done}/{total} runs done, {failed} failed", end="" if done < total else "\n",
+            print(f"\r{base + done}/{len(cases)} runs done, {failed} failed", end="" if done < total else "\n",
                   file=sys.stderr, flush=True)
 
+    said = []
+
+    def waiting(seconds, timeout):
+        if args.quiet:
+            return
+        if tty:
+            text = (f"no Dask worker connected to {args.scheduler}: waiting ({seconds:.0f} of {timeout:g} s, "
+                    "--worker-timeout)" if seconds is not None else "")
+            print(f"\r{text:<100}\r" if text else "\r" + " " * 100 + "\r", end="", file=sys.stderr, flush=True)
+        elif seconds is not None and not said:
+            said.append(1)
+            print(f"{prog}: no Dask worker connected to {args.scheduler}: waiting up to {timeout:g} s "
+                  "(--worker-timeout)", file=sys.stderr, flush=True)
+        elif seconds is None:
+            said.clear()
+
     info: dict = {}
+    appender = CsvAppender(path, case_columns(cases), kept)
     try:
-        rows = run_campaign(cases, fmu_dir, args.stop, args.step, args.settle, serial=args.serial,
+        rows = run_campaign(todo, fmu_dir, args.stop, args.step, args.settle, serial=args.serial,
                             scheduler=args.scheduler, workers=args.workers, retries=args.retries,
-                            progress=progress, info=info)
+                            progress=progress, info=info, worker_timeout=args.worker_timeout, waiting=waiting,
+                            on_row=appender.add) if todo else []
     except CosimError as e:
         print(f"{prog}: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"{prog}: interrupted", file=sys.stderr)
+        print(f"\n{prog}: interrupted; the runs done are in {path}: continue with --resume", file=sys.stderr)
         return 130
+    except OSError as e:  # the scheduler went away
+        print(f"{prog}: error: lost the Dask scheduler {args.scheduler} ({type(e).__name__}: {e}); the runs done "
+              f"are in {path}: continue with --resume", file=sys.stderr)
+        return 1
+    for note in info.get("notes", []):
+        print(f"{prog}: note: {note}", file=sys.stderr)
     if info.get("warning"):
         print(f"{prog}: note: {info['warning']}", file=sys.stderr)
-    out = Path(args.out)
-    path = write_csv(rows, out / "campaign.csv")
-    print(f"done in {info['wall_s']:.2f} s wall time ({info.get('scheduler')}); rows: {path}", file=sys.stderr)
+    rows = sorted(kept + rows, key=lambda r: r["run"])
+    write_csv(rows, path, case_columns(cases))
+    if info.get("missing"):
+        miss = info["missing"]
+        print(f"{prog}: error: {len(miss)} of {len(cases)} runs missing (runs {', '.join(map(str, miss[:10]))}"
+              f"{', ...' if len(miss) > 10 else ''}): {info['missing_why']}; the {len(rows)} runs done are in "
+              f"{path}: continue with --resume", file=sys.stderr)
+        return 1
+    wall = f"done in {info['wall_s']:.2f} s wall time ({info.get('scheduler')})" if todo else "nothing to run"
+    print(f"{wall}; rows: {path}", file=sys.stderr)
     for line in summary_lines(rows):
         print(line)
     if not args.no_plot:

@@ -2,11 +2,14 @@
 from __future__ import annotations
 
 import csv
+import io
 import math
 from pathlib import Path
-from typing import Dict, List, Sequence
+from typing import Dict, List, Optional, Sequence
 
 import numpy as np
+
+from cosim.errors import CosimError
 
 
 #: summary columns of a row, after ``run``, ``status``, ``attempts`` and the parameter columns
@@ -44,45 +47,106 @@ def columns_of(rows: Sequence[dict]) -> List[str]:
     return ["run", "status", "attempts"] + params + list(METRICS)
 
 
-def write_csv(rows: Sequence[dict], path) -> Path:
-    """One row per run, the columns of :func:`columns_of` (numbers with repr precision; NaN as empty)."""
+def case_columns(cases: Sequence[dict]) -> List[str]:
+    """The columns of a campaign over ``cases`` (what :func:`columns_of` gives for all its rows),
+    known before any run: a partial CSV has the same header as the complete one."""
+    return columns_of([c["set"] for c in cases])
+
+
+def cell(v) -> str:
+    """A value as written in the CSV (floats with repr precision, NaN as empty)."""
+    if isinstance(v, float):
+        return "" if math.isnan(v) else repr(v)
+    return str(v)
+
+
+def _line(row: dict, cols: Sequence[str]) -> List[str]:
+    return [cell(row.get(c, "")) for c in cols]
+
+
+def write_csv(rows: Sequence[dict], path, columns: Optional[Sequence[str]] = None) -> Path:
+    """One row per run, the columns of :func:`columns_of` (or ``columns``; numbers with repr
+    precision; NaN as empty)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    cols = columns_of(rows)
+    cols = list(columns) if columns is not None else columns_of(rows)
     with open(path, "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(cols)
         for r in rows:
-            out = []
-            for c in cols:
-                v = r.get(c, "")
-                if isinstance(v, float):
-                    v = "" if math.isnan(v) else repr(v)
-                out.append(v)
-            w.writerow(out)
+            w.writerow(_line(r, cols))
     return path
+
+
+class CsvAppender:
+    """The CSV written as the rows come (a header, then one flushed line per row, in arrival order):
+    an interrupted campaign leaves the rows it completed."""
+
+    def __init__(self, path, columns: Sequence[str], rows: Sequence[dict] = ()):
+        self.path = Path(path)
+        self.columns = list(columns)
+        write_csv(rows, self.path, self.columns)
+
+    def add(self, row: dict) -> None:
+        buf = io.StringIO()
+        csv.writer(buf).writerow(_line(row, self.columns))
+        with open(self.path, "a", newline="") as f:
+            f.write(buf.getvalue())
+            f.flush()
+
+
+def _typed(k: str, v: str):
+    if k in ("status", "failure", "reason"):
+        return v
+    if k == "bounded":
+        return v == "True"
+    if v == "":
+        return math.nan
+    try:
+        return int(v)
+    except ValueError:
+        return float(v) if v not in ("True", "False") else v == "True"
 
 
 def read_csv(path) -> List[dict]:
     """Rows of :func:`write_csv` back, numbers as floats/ints, bounded as bool, empty as NaN."""
-    rows = []
     with open(path, newline="") as f:
-        for r in csv.DictReader(f):
-            row = {}
-            for k, v in r.items():
-                if k in ("status", "failure", "reason"):
-                    row[k] = v
-                elif k == "bounded":
-                    row[k] = v == "True"
-                elif v == "":
-                    row[k] = math.nan
-                else:
-                    try:
-                        row[k] = int(v)
-                    except ValueError:
-                        row[k] = float(v) if v not in ("True", "False") else v == "True"
-            rows.append(row)
-    return rows
+        return [{k: _typed(k, v) for k, v in r.items()} for r in csv.DictReader(f)]
+
+
+def resume_rows(path, cases: Sequence[dict]) -> List[dict]:
+    """The rows of an interrupted campaign's CSV that belong to ``cases``, sorted by run, typed as
+    :func:`read_csv` does. The header must be this campaign's (:func:`case_columns`) and every
+    row's parameters the values of its case; a line cut short (the process was killed while writing
+    it) is dropped; a run present twice counts once."""
+    cols = case_columns(cases)
+    by_run = {c["run"]: c for c in cases}
+    where = f"--resume: {path}"
+    with open(path, newline="") as f:
+        lines = list(csv.reader(f))
+    if not lines or lines[0] != cols:
+        raise CosimError(f"{where} has other columns than this campaign ({', '.join(lines[0]) if lines else 'empty'}); "
+                         "same options as the interrupted campaign, or another --out")
+    params = cols[3:len(cols) - len(METRICS)]
+    rows: Dict[int, dict] = {}
+    for n, line in enumerate(lines[1:], 2):
+        if len(line) != len(cols):
+            continue
+        try:
+            run = int(line[0])
+        except ValueError:
+            continue
+        if run not in by_run:
+            raise CosimError(f"{where} line {n}: run {run} is not in this campaign (runs 0 to {len(cases) - 1})")
+        case = by_run[run]["set"]
+        for c, text in zip(params, line[3:]):
+            want = cell(case[c]) if c in case else ""
+            if text != want:
+                raise CosimError(f"{where} line {n}: run {run} has {c} = {text or 'nothing'}, this campaign's run "
+                                 f"{run} has {want or 'nothing'} (other options? the same as the interrupted "
+                                 "campaign, or another --out)")
+        rows.setdefault(run, {k: _typed(k, v) for k, v in zip(cols, line)})
+    return [rows[k] for k in sorted(rows)]
 
 
 def varied(rows: Sequence[dict]) -> List[str]:
