@@ -394,7 +394,7 @@ def command(args) -> int:
         path = out / "campaign.csv"
         kept: List[dict] = []
         if args.resume and path.is_file():
-            kept = resume_rows(path, cases)
+            kept = resume_rows(path, cases, args.stop)
     except CosimError as e:
         print(f"{prog}: error: {e}", file=sys.stderr)
         return 2

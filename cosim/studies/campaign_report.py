@@ -114,10 +114,11 @@ def read_csv(path) -> List[dict]:
         return [{k: _typed(k, v) for k, v in r.items()} for r in csv.DictReader(f)]
 
 
-def resume_rows(path, cases: Sequence[dict]) -> List[dict]:
+def resume_rows(path, cases: Sequence[dict], stop: Optional[float] = None) -> List[dict]:
     """The rows of an interrupted campaign's CSV that belong to ``cases``, sorted by run, typed as
     :func:`read_csv` does. The header must be this campaign's (:func:`case_columns`) and every
-    row's parameters the values of its case; a line cut short (the process was killed while writing
+    row's parameters the values of its case (and a completed run's ``t_end`` the ``stop`` time,
+    when given); a line cut short (the process was killed while writing
     it) is dropped; a run present twice counts once."""
     cols = case_columns(cases)
     by_run = {c["run"]: c for c in cases}
@@ -145,7 +146,11 @@ def resume_rows(path, cases: Sequence[dict]) -> List[dict]:
                 raise CosimError(f"{where} line {n}: run {run} has {c} = {text or 'nothing'}, this campaign's run "
                                  f"{run} has {want or 'nothing'} (other options? the same as the interrupted "
                                  "campaign, or another --out)")
-        rows.setdefault(run, {k: _typed(k, v) for k, v in zip(cols, line)})
+        row = {k: _typed(k, v) for k, v in zip(cols, line)}
+        if stop is not None and row["status"] == "ok" and row["t_end"] != stop:
+            raise CosimError(f"{where} line {n}: run {run} ran to t = {line[cols.index('t_end')]} s, this campaign "
+                             f"to --stop {stop:g} s (the same options as the interrupted campaign, or another --out)")
+        rows.setdefault(run, row)
     return [rows[k] for k in sorted(rows)]
 
 

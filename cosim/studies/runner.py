@@ -280,18 +280,27 @@ def _run_dask(fn, items, results, scheduler, workers, retries, on_killed, upload
             known: Dict[str, Optional[str]] = {}  # worker address -> its problem (None: fit)
 
             def admit(addrs):
-                got = client.run(eval, _EVAL, {"f": probe, "a": (names,)}, workers=list(addrs), on_error="return")
+                try:
+                    got = client.run(eval, _EVAL, {"f": probe, "a": (names,)}, workers=list(addrs),
+                                     on_error="return")
+                except Exception as e:  # e.g. a worker that left meanwhile
+                    got = {a: e for a in addrs}
                 for a in addrs:
                     known[a] = worker_problem(a, got.get(a, RuntimeError("no answer")), requires, install)
                 return [known[a] for a in addrs if known[a]]
 
+            seen = {"at": -1.0, "fit": {}}
+
             def fit_workers():
+                if time.monotonic() - seen["at"] < 0.25:  # ask the scheduler at most 4 times a second
+                    return seen["fit"]
                 now = client.nthreads()
                 new = [a for a in now if a not in known]
                 if new:
                     for problem in admit(new):
                         notes.append(f"not used: {problem}")
-                return {a: t for a, t in now.items() if known.get(a) is None}
+                seen.update(at=time.monotonic(), fit={a: t for a, t in now.items() if known.get(a) is None})
+                return seen["fit"]
 
             # the first workers: wait for one, then every worker connected must be fit
             t0 = time.monotonic()

@@ -209,3 +209,112 @@ def test_cli_campaign(capsys, fmu_dir, tmp_path):
         assert rc == 2
         lines = [ln for ln in err.splitlines() if ln.strip()]
         assert len(lines) == 1 and lines[0].startswith("hfv-cosim campaign: error: ") and text in lines[0], err
+
+
+# ---- on a cluster: worker check, code shipped, resume (the cluster itself: test_campaign_cluster) --
+def test_worker_requirements_are_the_project_dependencies():
+    """The packages a worker is checked for carry the pins of pyproject.toml's dependencies."""
+    import tomllib
+    from pathlib import Path
+
+    import dask
+    import distributed
+
+    deps = tomllib.loads((Path(__file__).resolve().parents[2] / "pyproject.toml").read_text())["project"]["dependencies"]
+    req = C.worker_requirements()
+    assert req["dask"] == f"=={dask.__version__}" and req["distributed"] == f"=={distributed.__version__}"
+    for name, spec in C.WORKER_PACKAGES.items():
+        assert f"{name}{spec}" in deps, (name, spec, deps)
+    assert "matplotlib" not in req and "lxml" not in req  # not needed on a worker
+    line = C.worker_install_line()
+    assert line.startswith("python%d.%d -m pip install " % sys.version_info[:2])
+    assert f'"dask[distributed]=={dask.__version__}"' in line and '"fmpy==0.3.32"' in line
+
+
+def test_worker_problem_is_one_line_naming_worker_package_and_install():
+    from cosim.studies.runner import worker_problem
+
+    req = {"numpy": ">=1.26", "fmpy": "==0.3.32"}
+    here = "%d.%d" % sys.version_info[:2]
+    facts = {"python": here + ".4", "executable": "/venv/bin/python", "host": "h",
+             "packages": {"numpy": "2.0.1", "fmpy": "0.3.32"}}
+    assert worker_problem("tcp://w:1", facts, req, "pip install it") is None
+    other = dict(facts, python="3.9.18")
+    assert worker_problem("tcp://w:1", other, req, "pip install it") == (
+        f"Dask worker tcp://w:1 (/venv/bin/python) runs Python 3.9.18, this client {here}: start the workers "
+        f"with Python {here}; install the runtime there: pip install it")
+    lacking = dict(facts, packages={"numpy": "2.0.1", "fmpy": None})
+    assert worker_problem("tcp://w:1", lacking, req, "pip install it") == (
+        "Dask worker tcp://w:1 (/venv/bin/python) lacks fmpy==0.3.32; install the runtime there: pip install it")
+    old = dict(facts, packages={"numpy": "1.24.0", "fmpy": "0.3.32"})
+    assert "has numpy 1.24.0, expected numpy>=1.26;" in worker_problem("tcp://w:1", old, req, "pip install it")
+    text = worker_problem("tcp://w:1", OSError("gone"), req, "")
+    assert text == "Dask worker tcp://w:1: the check failed (OSError: gone)"
+
+
+def test_project_code_zip_has_the_packages_and_their_data():
+    import zipfile
+
+    from cosim.studies.runner import zip_packages
+
+    z = zip_packages(C.project_packages())
+    assert z == zip_packages(C.project_packages())  # named by content
+    names = zipfile.ZipFile(z).namelist()
+    assert "cosim/data/SystemStructure.ssd" in names and "cosim/studies/campaign.py" in names
+    assert "fmus/hfv_plant/model.py" in names and "fmus/common/slave.py" in names
+    assert not [n for n in names if "__pycache__" in n or n.endswith(".pyc") or not n.startswith(("cosim/", "fmus/"))]
+
+
+def _serial(fmu_dir, out, *argv):
+    return main(["campaign", "--fmus", str(fmu_dir), "--stop", "1", "--serial", "--no-plot", "--quiet",
+                 "--out", str(out), "--grid", "plant.dCL=-0.1,0,0.1", "--grid", "gndsc.design=1,2", *argv])
+
+
+def test_resume_keeps_the_rows_done_and_gives_the_uninterrupted_csv(capsys, fmu_dir, tmp_path):
+    assert _serial(fmu_dir, tmp_path / "full") == 0
+    full = (tmp_path / "full" / "campaign.csv").read_text()
+    lines = full.splitlines(keepends=True)
+    assert len(lines) == 7
+    # interrupted: header, runs 4 and 1 done (in arrival order), run 2 cut short by the kill
+    part = tmp_path / "part"
+    part.mkdir()
+    (part / "campaign.csv").write_text(lines[0] + lines[5] + lines[2] + lines[3][:25])
+    capsys.readouterr()
+    assert _serial(fmu_dir, part, "--resume") == 0
+    err = capsys.readouterr().err
+    assert f"6 runs (2 already in {part / 'campaign.csv'}, 4 to run)" in err
+    assert (part / "campaign.csv").read_text() == full
+    # again: nothing to run, the same file
+    assert _serial(fmu_dir, part, "--resume") == 0
+    assert "nothing to run" in capsys.readouterr().err
+    assert (part / "campaign.csv").read_text() == full
+    # --resume without a CSV: the whole campaign
+    assert _serial(fmu_dir, tmp_path / "none", "--resume") == 0
+    assert (tmp_path / "none" / "campaign.csv").read_text() == full
+
+
+def test_resume_refuses_another_campaigns_csv(capsys, fmu_dir, tmp_path):
+    assert _serial(fmu_dir, tmp_path) == 0
+    capsys.readouterr()
+    for argv, text in ((["--set", "plant.dT=0.1"], "has other columns than this campaign"),
+                       (["--grid", "gndsc.ind_k1=1"], "has other columns than this campaign")):
+        rc = main(["campaign", "--fmus", str(fmu_dir), "--stop", "1", "--serial", "--no-plot", "--out", str(tmp_path),
+                   "--resume", "--grid", "plant.dCL=-0.1,0,0.1", "--grid", "gndsc.design=1,2", *argv])
+        err = capsys.readouterr().err.strip().splitlines()
+        assert rc == 2 and len(err) == 1 and err[0].startswith("hfv-cosim campaign: error: --resume: "), err
+        assert text in err[0]
+    rc = main(["campaign", "--fmus", str(fmu_dir), "--stop", "1", "--serial", "--no-plot", "--out", str(tmp_path),
+               "--resume", "--grid", "plant.dCL=-0.2,0,0.1", "--grid", "gndsc.design=1,2"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1
+    assert "line 2: run 0 has plant.dCL = -0.1, this campaign's run 0 has -0.2" in err[0]
+    rc = main(["campaign", "--fmus", str(fmu_dir), "--stop", "2", "--serial", "--no-plot", "--out", str(tmp_path),
+               "--resume", "--grid", "plant.dCL=-0.1,0,0.1", "--grid", "gndsc.design=1,2"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "line 2: run 0 ran to t = 1.0 s, this campaign to --stop 2 s" in err[0]
+
+
+def test_worker_timeout_must_be_positive(capsys, fmu_dir, tmp_path):
+    rc = main(["campaign", "--fmus", str(fmu_dir), "--stop", "1", "--out", str(tmp_path), "--worker-timeout", "0"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and err == ["hfv-cosim campaign: error: --worker-timeout 0: expected a number of seconds > 0"]
