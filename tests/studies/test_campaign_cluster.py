@@ -2,7 +2,7 @@
 from a separate virtual environment that has the runtime packages but not the project.
 
 The environment is made once (python3 -m venv, pip install of the runtime packages at this
-client's versions) under the pytest cache folder and reused; the scheduler and workers listen on
+client's versions; about a minute) under the pytest cache folder (.pytest_cache/d) and reused; the scheduler and workers listen on
 free loopback ports, without dashboards, and are stopped by the fixture."""
 import hashlib
 import os
@@ -42,7 +42,9 @@ def worker_python(request):
     """Python of a venv with only the runtime packages (made once, kept in the pytest cache)."""
     pkgs = _runtime_packages()
     key = hashlib.sha256(" ".join([sys.version] + pkgs).encode()).hexdigest()[:12]
-    venv = Path(request.config.cache.mkdir(f"hfv-worker-venv-{key}"))
+    cache = getattr(request.config, "cache", None)  # None with -p no:cacheprovider: build/ then
+    venv = (Path(cache.mkdir(f"hfv-worker-venv-{key}")) if cache is not None
+            else ROOT / "build" / f"hfv-worker-venv-{key}")
     python = venv / "bin" / "python"
     ready = venv / "READY"
     if not ready.is_file():
