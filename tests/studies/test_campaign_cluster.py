@@ -181,18 +181,23 @@ def _die_once(case, attempt):
 
 
 def test_killed_worker_is_reported_and_its_run_retried(cluster, fmu_dir):
+    """One of two workers dies in run 1: the run is retried on the other, the rows are the serial ones."""
     import cloudpickle
+    from distributed import Client
 
-    cluster.worker("w1")
-    cluster.worker("w2")
+    w1, w2 = cluster.worker("w1"), cluster.worker("w2")
     cases = C.typed_cases(C.make_cases(samples=3, seed=2), fmu_dir, 2.0, 0.01)
     serial = C.run_campaign(cases, fmu_dir, 2.0, serial=True)
+    with Client(cluster.address, timeout="30s") as c:
+        c.wait_for_workers(2, timeout=60)
     cloudpickle.register_pickle_by_value(sys.modules[__name__])  # the hook travels to the workers
     try:
         info = {}
-        rows = C.run_campaign(cases, fmu_dir, 2.0, scheduler=cluster.address, retries=1, hook=_die_once, info=info)
+        rows = C.run_campaign(cases, fmu_dir, 2.0, scheduler=cluster.address, retries=1, hook=_die_once, info=info,
+                              worker_timeout=30)
     finally:
         cloudpickle.unregister_pickle_by_value(sys.modules[__name__])
+    assert (w1.poll() is None) != (w2.poll() is None)  # one of them died
     assert [r["attempts"] for r in rows] == [1, 2, 1]
     assert [n for n in info["notes"] if n.startswith("run 1: its worker died during attempt 1 (KilledWorker")]
     rows[1]["attempts"] = 1
