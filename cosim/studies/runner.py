@@ -352,9 +352,12 @@ def _run_dask(fn, items, results, scheduler, workers, retries, on_killed, upload
                 while pending and len(meta) < slots:
                     k, attempt = pending.pop()
                     payload = cloudpickle.dumps(partial(_deliver, fn, items[k], attempt, (k, attempt), queue.name))
+                    # restricted to the fit workers only while some connected worker is not fit (a
+                    # restriction to workers that die with their run can leave the retry unscheduled)
+                    unfit = any(p is not None for p in known.values())
                     f = client.submit(eval, _EVAL, {"f": boot, "a": (zipname, packages, payload)},
-                                      key=f"hfv-job-{tag}-{k}-{attempt}", pure=False, workers=sorted(fit),
-                                      allow_other_workers=True)
+                                      key=f"hfv-job-{tag}-{k}-{attempt}", pure=False,
+                                      workers=sorted(fit) if unfit else None, allow_other_workers=unfit)
                     meta[f.key] = (k, attempt)
                     futures[f.key] = f
                     ac.add(f)
