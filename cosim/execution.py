@@ -284,7 +284,7 @@ def run(system: Optional[System | str | Path] = None, settings: Optional[RunSett
         set: Optional[Mapping[str, object] | Sequence[str]] = None,
         start_values: Optional[Mapping[str, object] | Sequence[str]] = None, record: Optional[Sequence[str]] = None,
         rollback_tol: Optional[float] = None, min_step: Optional[float] = None,
-        rollback_strict: bool = False, fmi_version: Optional[int] = None) -> Result:
+        rollback_strict: bool = False, practical: bool = False, fmi_version: Optional[int] = None) -> Result:
     """Run a co-simulation and return the recorded result.
 
     Either give the settings as one record, ``cosim.run(settings=RunSettings(stop=10.0))``, or as
@@ -335,6 +335,9 @@ def run(system: Optional[System | str | Path] = None, settings: Optional[RunSett
         Smallest rollback step, ``step / 2**k`` with k >= 1 (default ``step / 16``).
     rollback_strict : bool
         An estimate above the tolerance at the minimum step is an error.
+    practical : bool
+        The practical variant of the shipped system (beyond the paper): the start values of
+        :data:`cosim.studies.scenario.PRACTICAL_SETTINGS` first, then ``set`` / ``start_values``.
 
     Returns
     -------
@@ -352,11 +355,11 @@ def run(system: Optional[System | str | Path] = None, settings: Optional[RunSett
     keywords = dict(step=step, fmu_steps=fmu_steps, scheme=scheme, order=order, start=start, stop=stop,
                     output_interval=output_interval, start_values=set if set is not None else start_values,
                     record=record, rollback_tol=rollback_tol,
-                    min_step=min_step, rollback_strict=rollback_strict)
+                    min_step=min_step, rollback_strict=rollback_strict, practical=practical)
     if settings is None:
         settings = RunSettings.from_keywords(**keywords)
-    elif any(v is not None for k, v in keywords.items() if k not in ("scheme", "rollback_strict")) or \
-            Scheme(scheme) is not Scheme.DEPENDENCY or rollback_strict:
+    elif any(v is not None for k, v in keywords.items() if k not in ("scheme", "rollback_strict", "practical")) or \
+            Scheme(scheme) is not Scheme.DEPENDENCY or rollback_strict or practical:
         raise CosimError("give either settings=RunSettings(...) or setting keywords, not both")
     ex = Execution(system, settings, fmu_dir=fmu_dir, build=build, fmi_version=fmi_version)
     try:
