@@ -166,7 +166,7 @@ def test_fmu_loop_equals_the_source_maths(run):
     """This loop of the FMUs as built against ``cosim.inprocess.simulate`` on the source maths, bit
     for bit over 100 s. In a fresh process the same comparison is made in test_shipped_fmus.py; here
     it holds as long as the in-process FMUs run their bundled code (per-build isolation)."""
-    from cosim.inprocess import simulate, with_params
+    from cosim.studies.inprocess import simulate, with_params
     ref = simulate(H=H, stop=T_END, gndsc=with_params(design=run["design"]))
     for name in PLANT_OUT[:4] + ["q", "delta_e", "h_r", "m1", "m3", "norm_w1", "norm_w3"]:
         np.testing.assert_array_equal(col(run, name), ref[name], err_msg=name)
