@@ -95,14 +95,6 @@ class Bound:
         return f"{lb}{left}, {right}{rb}"
 
 
-_IMMUTABLE = (float, int, bool, str, type(None))
-
-
-def _copy(value):
-    """copy.deepcopy, without the call for the immutable scalars that hidden states mostly are."""
-    return value if type(value) in _IMMUTABLE else copy.deepcopy(value)
-
-
 #: Relative tolerance (absolute below 1 s) for times passed by the importer, as the Reference FMUs'
 #: ``isClose``: libcosim, for one, passes times computed from integer nanoseconds.
 TIME_RTOL = 1e-9
@@ -322,20 +314,13 @@ class CoSimSlave(Fmi2Slave):
         return getter
 
     def _structure(self):
-        """Cached names used on every step (the variables are all declared in __init__)."""
+        """Cached output names and one getter for them (the variables are all declared in __init__)."""
         if self._cache_key != len(self.vars):
             outputs = self._names(Fmi2Causality.output)
             self._outputs = outputs
             self._outputs_get = (operator.attrgetter(*outputs) if len(outputs) > 1
                                  else (lambda o, _g=operator.attrgetter(*outputs): (_g(o),)) if outputs
                                  else (lambda o: ()))
-            plain = [v.name for vr, v in self.vars.items() if vr in self._plain and v.setter is not None]
-            other = [v for vr, v in self.vars.items() if not (vr in self._plain and v.setter is not None)]
-            self._plain_names = plain
-            self._plain_get = (operator.attrgetter(*plain) if len(plain) > 1
-                               else (lambda o, _g=operator.attrgetter(*plain): (_g(o),)) if plain
-                               else (lambda o: ()))
-            self._other_vars = other
             self._cache_key = len(self.vars)
 
     def _refuse(self, msg: str) -> bool:
@@ -365,15 +350,21 @@ class CoSimSlave(Fmi2Slave):
         err = self.advance(current_time, step_size)
         if err is None:
             self._stepped = True
-            self._dirty = True
-            self._refresh()
-            err = self._nonfinite_output()
+            self._dirty = True  # outputs are evaluated when next read (or by the default step_check)
+            err = self.step_check()
         if err is not None:
             self._step_restore(saved)
             return self._refuse(f"step from t = {current_time} s with h = {step_size} s refused: {err}")
         self.time = current_time + step_size
-        self._stepped = True
         return True
+
+    def step_check(self) -> Optional[str]:
+        """After a step: an error text when the new states or outputs are not acceptable (the step is
+        then refused and undone), else None. The default evaluates every output with the inputs
+        held and checks each is finite; a subclass checks its states and the outputs that depend on
+        them only, cheaper, and leaves the rest to the next evaluation (see :meth:`_refresh`)."""
+        self._refresh()
+        return self._eval_problem or self._nonfinite_output()
 
     def _nonfinite_output(self) -> Optional[str]:
         self._structure()
@@ -388,39 +379,22 @@ class CoSimSlave(Fmi2Slave):
 
     # ---- snapshot around a step ----------------------------------------------------------------
     def _step_snapshot(self):
-        """What :meth:`_get_fmu_state` saves, kept in Python objects (no name dict, no lists of
-        arrays): the values of the variables, copies of the hidden state, the flags. A refused step
-        restores it with :meth:`_step_restore`, to the same effect as ``_set_fmu_state``."""
+        """What a step changes: the hidden state and the flags. :meth:`advance` changes nothing else
+        (inputs and parameters are held; outputs are evaluated from them and the states) and
+        replaces a hidden array rather than writing into it, so references are kept, not copies.
+        A refused step restores them with :meth:`_step_restore`."""
         cls = type(self)
         if cls._get_fmu_state is not CoSimSlave._get_fmu_state or cls._set_fmu_state is not CoSimSlave._set_fmu_state:
             return self._get_fmu_state()  # a subclass saves more: use its own state
-        self._structure()
-        hidden = []
-        for a in self.hidden_state:
-            value = getattr(self, a)
-            if isinstance(value, np.ndarray):
-                hidden.append((a, True, value.copy()))
-            else:
-                hidden.append((a, False, _copy(value)))
-        return (self._plain_get(self), [v.getter() for v in self._other_vars], hidden,
-                (_copy(self.time), self._dirty, self._initialized, self._stepped),
-                dict(self._bad_inputs), list(self._param_problems))
+        return [getattr(self, a) for a in self.hidden_state], self._dirty, self._stepped
 
     def _step_restore(self, saved):
         if isinstance(saved, dict):
             self._set_fmu_state(saved)
             return
-        values, others, hidden, flags, bad, problems = saved
-        for name, value in zip(self._plain_names, values):
-            setattr(self, name, value)
-        for v, value in zip(self._other_vars, others):
-            if v.setter is not None:
-                v.setter(value)
-        for a, is_array, value in hidden:
-            setattr(self, a, np.array(value, dtype=float) if is_array else _copy(value))
-        self.time, self._dirty, self._initialized, self._stepped = flags
-        self._bad_inputs = dict(bad)
-        self._param_problems = list(problems)
+        hidden, _, self._stepped = saved
+        for a, value in zip(self.hidden_state, hidden):
+            setattr(self, a, value)
         self._dirty = True  # outputs are recomputed from the restored inputs and states
         self._state_restored()
 

@@ -7,6 +7,7 @@ states over the step with the inputs held.
 """
 from .. import common  # noqa: F401  (first: checks the run-time requirements with a clear message)
 import dataclasses
+import math
 import operator
 
 import numpy as np
@@ -136,6 +137,7 @@ class GndscController(CoSimSlave):
         self.xc = np.zeros(0)
         self._core = None
         self._core_key = None
+        self._norms = (None, None)
 
     def _params(self) -> GndscParams:
         return GndscParams(**{f.name: getattr(self, f.name) for f in dataclasses.fields(GndscParams)})
@@ -171,12 +173,27 @@ class GndscController(CoSimSlave):
         head = self.xc[:c.W].tolist()
         self.x2d = head[c.X2D]
         self.x3d = head[c.X3D]
-        self.norm_w1, self.norm_w3 = c.norms(self.xc)
+        self.norm_w1, self.norm_w3 = self._norms_of_xc(c)
         indirect = c.p.design == 1
         self.Wg1_hat = head[c.WG1] if indirect else 0.0
         self.Wg3_hat = head[c.WG3] if indirect else 0.0
         self.vartheta1 = 0.0 if indirect else head[c.TH1]
         self.vartheta3 = 0.0 if indirect else head[c.TH3]
+
+    def _norms_of_xc(self, c):
+        """The weight norms of the current ``xc``, computed once per array (``xc`` is replaced, never
+        written into, so the cached array being ``xc`` means the norms are its own)."""
+        if self._norms[0] is not self.xc:
+            self._norms = (self.xc, c.norms(self.xc))
+        return self._norms[1]
+
+    def step_check(self):
+        # advance checked the states; the outputs of the states alone are entries of xc and the
+        # two weight norms (an overflow of the sum of squares); the rest is evaluated when read
+        n1, n3 = self._norms_of_xc(self.core())
+        if not (math.isfinite(n1) and math.isfinite(n3)):
+            return f"output norm_w1 or norm_w3 became {n1 if not math.isfinite(n1) else n3}"
+        return None
 
     def advance(self, t, h):
         c = self.core()

@@ -222,17 +222,38 @@ def forces(V: float, h: float, alpha: float, delta_e: float, Phi: float,
     qbar : float
         Dynamic pressure ``rho V^2/2`` [lbf/ft^2].
     """
+    c = _coeffs(p)
+    qbar, D, L, a2, qSc, M0 = state_forces(V, h, alpha, c)
+    T, Myy = input_forces(alpha, a2, qSc, M0, delta_e, Phi, c)
+    return T, D, L, Myy, qbar
+
+
+def state_forces(V: float, h: float, alpha: float, c: PlantCoeffs):
+    """The part of :func:`forces` that depends on the state only.
+
+    Returns
+    -------
+    tuple of floats
+        ``(qbar, D, L, a2, qSc, M0)``: dynamic pressure, drag, lift, ``alpha^2``, ``qbar S cbar``
+        and the moment coefficient without the elevator term, ``CM_a2 alpha^2 + CM_a alpha + CM_0``
+        (the sum :func:`input_forces` adds ``CM_de delta_e`` to, in the order of :func:`forces`).
+    """
     (m, Iyy, S, cbar, zT, rho0, h0r, hs, g, CL_0, CL_a, CD_0, CD_a, CD_a2,
-     CM_0, CM_a, CM_a2, CM_de, b1, b2, b3, b4, b5, b6, b7, b8) = _coeffs(p)
+     CM_0, CM_a, CM_a2, CM_de, b1, b2, b3, b4, b5, b6, b7, b8) = c
     qbar = 0.5 * rho0 * math.exp(-(h - h0r) / hs) * V * V
     qS = qbar * S
     a2 = alpha * alpha
-    T = ((b1 * Phi + b2) * a2 * alpha + (b3 * Phi + b4) * a2
-         + (b5 * Phi + b6) * alpha + (b7 * Phi + b8))
     D = qS * (CD_a2 * a2 + CD_a * alpha + CD_0)
     L = qS * (CL_0 + CL_a * alpha)
-    Myy = zT * T + qS * cbar * (CM_a2 * a2 + CM_a * alpha + CM_0 + CM_de * delta_e)
-    return T, D, L, Myy, qbar
+    return qbar, D, L, a2, qS * cbar, CM_a2 * a2 + CM_a * alpha + CM_0
+
+
+def input_forces(alpha: float, a2: float, qSc: float, M0: float, delta_e: float, Phi: float,
+                 c: PlantCoeffs) -> Tuple[float, float]:
+    """Thrust and pitch moment from the state part of :func:`state_forces` and the inputs."""
+    T = ((c.b1 * Phi + c.b2) * a2 * alpha + (c.b3 * Phi + c.b4) * a2
+         + (c.b5 * Phi + c.b6) * alpha + (c.b7 * Phi + c.b8))
+    return T, c.zT * T + qSc * (M0 + c.CM_de * delta_e)
 
 
 def derivatives(state: Sequence[float], delta_e: float, Phi: float,

@@ -1,5 +1,7 @@
 """VelocityPid FMU: the velocity PID of Section VI as an FMI 2.0 co-simulation slave."""
 from .. import common  # noqa: F401  (first: checks the run-time requirements with a clear message)
+import math
+
 import numpy as np
 
 from ..common.prefilter import step as prefilter_step
@@ -57,6 +59,14 @@ class VelocityPid(CoSimSlave):
         self.V_r = float(self.r[0])
         self.e_V = self.V_r - self.V
         self.Phi = output(self._gains(), PidState(self.I, self.x_f), self.e_V)[0]
+
+    def step_check(self):
+        # the states; the outputs V_r = r[0] and, with the input V, e_V and Phi are evaluated when read
+        r = self.r.tolist()
+        for name, value in (("I", self.I), ("x_f", self.x_f), ("r", r[0]), ("rdot", r[1]), ("rddot", r[2])):
+            if not math.isfinite(value):
+                return f"state {name} became {value}"
+        return None
 
     def advance(self, t, h):
         s = advance(self._gains(), PidState(self.I, self.x_f), self.e_V, h)
