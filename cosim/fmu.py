@@ -70,13 +70,21 @@ class FmuSlave:
             self.deps.append(None if d is None else tuple(pos[v.name] for v in d if v.name in pos))
         self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipdir,
                              modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
-        # the C functions fmpy wraps, called directly (status checked here: > fmi2Warning fails)
-        fns = self.fmu._functions
-        self._c_get, self._c_set, self._c_step = fns["fmi2GetReal"], fns["fmi2SetReal"], fns["fmi2DoStep"]
+        # the C functions fmpy wraps, called directly (status checked here: > fmi2Warning fails), as
+        # fresh function pointers without argtypes: every argument is passed as a ctypes object of
+        # the C type (no per-call conversion); see _raw
+        self._c_get, self._c_set, self._c_step = (self._raw(n) for n in ("fmi2GetReal", "fmi2SetReal", "fmi2DoStep"))
         self._get_bufs: Dict[Tuple[int, ...], tuple] = {}
         self._set_bufs: Dict[Tuple[int, ...], tuple] = {}
         self.component = None
         self.time = None
+
+    def _raw(self, name: str):
+        """``name`` from the FMU's library without argtypes (fmpy's own pointer has them): the
+        caller passes ctypes objects (c_void_p component, c_size_t counts, c_double times)."""
+        f = self.fmu.dll[name]
+        f.restype = ctypes.c_int
+        return f
 
     def _fail(self, what: str, e, t: Optional[float]) -> CosimError:
         """The error of a failed FMI call; ``e`` is fmpy's exception or the returned status."""
@@ -95,6 +103,7 @@ class FmuSlave:
                              + (f": {self.logger.last(self.name)}" if self.logger.last(self.name) else ""),
                              instance=self.name) from None
         self.component = self.fmu.component
+        self._c_comp = ctypes.c_void_p(self.component)
 
     def call(self, what: str, fn, *args, t=None):
         from fmpy.fmi1 import FMICallException
@@ -124,10 +133,10 @@ class FmuSlave:
             assert out.dtype == np.float64 and out.flags.c_contiguous and len(out) == n
             buf = (ctypes.c_double * n).from_address(out.ctypes.data)
             view = out
-        c_get, comp, fail = self._c_get, self.component, self._fail
+        c_get, comp, fail, cn = self._c_get, self._c_comp, self._fail, ctypes.c_size_t(n)
 
         def read():
-            st = c_get(comp, vr, n, buf)
+            st = c_get(comp, vr, cn, buf)
             if st > 1:
                 raise fail("fmi2GetReal", st, self.time) from None
             return view
@@ -139,10 +148,10 @@ class FmuSlave:
         n = len(idx)
         vr = (ctypes.c_uint * n)(*[self._in_vr[k] for k in idx])
         buf = (ctypes.c_double * n)()
-        c_set, comp, fail = self._c_set, self.component, self._fail
+        c_set, comp, fail, cn = self._c_set, self._c_comp, self._fail, ctypes.c_size_t(n)
 
         def write():
-            st = c_set(comp, vr, n, buf)
+            st = c_set(comp, vr, cn, buf)
             if st > 1:
                 raise fail("fmi2SetReal", st, self.time) from None
         return write, np.frombuffer(buf, dtype=np.float64)
@@ -161,7 +170,7 @@ class FmuSlave:
         b[0]()
 
     def do_step(self, t, h):
-        st = self._c_step(self.component, t, h, 1)
+        st = self._c_step(self._c_comp, ctypes.c_double(t), ctypes.c_double(h), 1)
         if st > 1:
             raise self._fail(f"fmi2DoStep (h = {h:.10g} s)", st, t) from None
         self.time = t + h
