@@ -1,6 +1,7 @@
 """Closed-loop benchmark: the fmpy master, the in-process maths and libcosim on the same FMUs.
 
     python benchmarks/run.py [--reps N] [--quick] [--steps 0.01,0.001] [--stop 100] [--json PATH]
+    python benchmarks/run.py --profile [--steps 0.01] [--stop 100]
 
 In one process and one run, for each communication step H (default 10 ms and 1 ms) over the
 nominal 100 s closed loop (indirect design, switching on, h_c = 87000 ft, V_c = 8250 ft/s):
@@ -25,6 +26,12 @@ algorithm exchanges Jacobi-style (the controller acts on the measurement one ste
 compared at the final point only.
 
 Writes ``benchmarks/results.json`` (or ``--json``).
+
+``--profile`` runs only (a), once per step, with timers around the master's FMI calls, the FMU
+classes' callbacks (getReal, setReal, doStep) and their maths, and prints the split per step: the
+master (outside the FMI calls), the FMI calls themselves (pythonfmu and ctypes, outside the FMU
+classes), and per FMU class its own code and its maths. Each timer adds about a microsecond to
+the level above it, so the figures are for comparing, not for the absolute cost.
 """
 from __future__ import annotations
 
@@ -213,6 +220,120 @@ def run_libcosim(fmu_dir: Path, H: float, stop: float) -> dict:
     return {"time": np.array([stop]), "h": np.array([h]), "V": np.array([V]), "delta_e": np.array([de])}
 
 
+# ---- --profile: where the time of (a) goes --------------------------------------------------------
+class _Timers:
+    """Inclusive wall time and call count per key of wrapped callables."""
+
+    def __init__(self):
+        self.t: dict = {}
+        self.n: dict = {}
+
+    def wrap(self, key, fn):
+        t, n, clock = self.t, self.n, time.perf_counter
+        t.setdefault(key, 0.0)
+        n.setdefault(key, 0)
+
+        def timed(*args, **kwargs):
+            t0 = clock()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                t[key] += clock() - t0
+                n[key] += 1
+        return timed
+
+
+#: per FMU class: (module suffix, class, methods called by the importer), and where its maths is:
+#: (module suffix, owner (class name or None for module globals), names)
+_FMU_PARTS = {
+    "HfvPlant": ("hfv_plant.HfvPlant", [("hfv_plant.HfvPlant", None, ("integrate", "state_forces", "input_forces"))]),
+    "GndscController": ("gndsc_controller.GndscController",
+                        [("gndsc_controller.gndsc", "Gndsc", ("evaluate", "advance", "norms"))]),
+    "VelocityPid": ("velocity_pid.VelocityPid", [("velocity_pid.VelocityPid", None, ("advance", "output", "prefilter_step"))]),
+}
+_CALLBACKS = ("get_real", "set_real", "do_step")
+
+
+def _patch_fmu_classes(timers: _Timers, done: set) -> None:
+    """Wrap the callbacks and the maths of every FMU class loaded so far (bundled packages)."""
+    for name, mod in list(sys.modules.items()):
+        if not name.startswith("hfv_cosim_") or mod is None:
+            continue
+        for model, (cls_mod, maths) in _FMU_PARTS.items():
+            if name.endswith("." + cls_mod) and (name, model) not in done:
+                done.add((name, model))
+                cls = getattr(mod, model)
+                for cb in _CALLBACKS:
+                    setattr(cls, cb, timers.wrap(("fmu", model), getattr(cls, cb)))
+                pkg = name[: -len(cls_mod) - 1]
+                for suffix, owner, names in maths:
+                    m = sys.modules[pkg + "." + suffix]
+                    target = m if owner is None else getattr(m, owner)
+                    for fn in names:
+                        setattr(target, fn, timers.wrap(("maths", model), getattr(target, fn)))
+
+
+def profile(fmu_dir: Path, H: float, stop: float) -> dict:
+    """One run of (a) with timers around the master's FMI calls, the FMU classes' callbacks and
+    their maths; the split per step, in microseconds (inclusive times, nested levels subtracted)."""
+    from cosim import fmu as cfmu
+
+    timers, done = _Timers(), set()
+    orig = cfmu.FmuSlave.bind_get, cfmu.FmuSlave.bind_set, cfmu.FmuSlave.do_step, cfmu.FmuSlave.instantiate
+
+    def bind_get(self, idx, out=None):
+        return timers.wrap("fmi", orig[0](self, idx, out))
+
+    def bind_set(self, idx):
+        write, buf = orig[1](self, idx)
+        return timers.wrap("fmi", write), buf
+
+    def instantiate(self):
+        orig[3](self)
+        _patch_fmu_classes(timers, done)
+
+    cfmu.FmuSlave.bind_get, cfmu.FmuSlave.bind_set = bind_get, bind_set
+    cfmu.FmuSlave.do_step = timers.wrap("fmi", orig[2])
+    cfmu.FmuSlave.instantiate = instantiate
+    try:
+        run_master(fmu_dir, H, min(stop, 1.0))  # loads the FMU classes (patched from then on)
+        for k in timers.t:
+            timers.t[k], timers.n[k] = 0.0, 0
+        t0 = time.perf_counter()
+        run_master(fmu_dir, H, stop)
+        total = time.perf_counter() - t0
+    finally:
+        (cfmu.FmuSlave.bind_get, cfmu.FmuSlave.bind_set, cfmu.FmuSlave.do_step,
+         cfmu.FmuSlave.instantiate) = orig
+    # the cost of one timer, to read the figures with: an empty callable wrapped
+    probe = _Timers()
+    f = probe.wrap("x", lambda: None)
+    t0 = time.perf_counter()
+    for _ in range(20000):
+        f()
+    per_timer = (time.perf_counter() - t0) / 20000
+    steps = round(stop / H)
+    us = lambda x: x / steps * 1e6  # noqa: E731
+    fmi, t = timers.t.get("fmi", 0.0), timers.t
+    fmu_total = sum(v for k, v in t.items() if isinstance(k, tuple) and k[0] == "fmu")
+    rows = [("total (a), per step", us(total)),
+            ("master (outside the FMI calls: exchange, checks, recording)", us(total - fmi)),
+            ("FMI calls, pythonfmu and ctypes (outside the FMU classes)", us(fmi - fmu_total))]
+    for model in _FMU_PARTS:
+        cls_t, maths_t = t.get(("fmu", model), 0.0), t.get(("maths", model), 0.0)
+        rows.append((f"{model}: class (FMI plumbing, checks, variable map)", us(cls_t - maths_t)))
+        rows.append((f"{model}: maths", us(maths_t)))
+    return {"H": H, "stop": stop, "steps": steps, "rows": rows, "calls": {str(k): v for k, v in timers.n.items()},
+            "timer_us": per_timer * 1e6}
+
+
+def print_profile(p: dict) -> None:
+    print(f"per-step split of (a) at H = {p['H'] * 1e3:g} ms over {p['stop']:g} s ({p['steps']} steps), "
+          f"microseconds per step (timers add ~{p['timer_us']:.2f} us per timed call to the level above):")
+    for label, v in p["rows"]:
+        print(f"  {label:<64} {v:8.1f}")
+
+
 # ---- measurement ---------------------------------------------------------------------------------
 def maxrss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
@@ -258,6 +379,8 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", default=None, help="communication steps in s, comma separated (default 0.01,0.001)")
     ap.add_argument("--stop", type=float, default=STOP, help="simulated time [s] (default 100)")
     ap.add_argument("--no-libcosim", action="store_true", help="skip case (c)")
+    ap.add_argument("--profile", action="store_true",
+                    help="only print the per-step split of (a) (master, FMI calls, each FMU class, maths) and exit")
     ap.add_argument("--json", default=str(ROOT / "benchmarks" / "results.json"), help="results file")
     args = ap.parse_args(argv)
     reps = args.reps or (1 if args.quick else 3)
@@ -266,6 +389,16 @@ def main(argv=None) -> int:
     stop = args.stop
 
     from cosim.build import build_fmus
+
+    if args.profile:
+        tmp = Path(tempfile.mkdtemp(prefix="hfv-bench-"))
+        try:
+            build_fmus(tmp)
+            for H in steps:
+                print_profile(profile(tmp, H, stop))
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+        return 0
 
     have_master = master_available()
     cases = [("a", "fmpy master (cosim.run)" if have_master else "plain fmpy loop (no master yet)",
