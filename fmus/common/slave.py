@@ -290,7 +290,8 @@ class CoSimSlave(Fmi2Slave):
         self._dirty = False
 
     def get_real(self, vrs):
-        self._refresh()
+        if self._dirty:
+            self._refresh()
         key = tuple(vrs)
         getter = self._real_getters.get(key)
         if getter is None:
@@ -328,6 +329,31 @@ class CoSimSlave(Fmi2Slave):
         return False
 
     def do_step(self, current_time: float, step_size: float) -> bool:
+        stop = self._stop_time
+        if not (current_time == self.time and abs(current_time) < math.inf and 0.0 < step_size < math.inf
+                and not self._param_problems
+                and not self._bad_inputs and (stop is None or current_time + step_size <= stop)):
+            refused = self._check_step(current_time, step_size)  # the checks one by one, with messages
+            if refused is not None:
+                return refused
+        if self._dirty:
+            self._refresh()
+        if self._eval_problem:
+            return self._refuse(self._eval_problem)
+        saved = self._step_snapshot()
+        err = self.advance(current_time, step_size)
+        if err is None:
+            self._stepped = True
+            self._dirty = True  # outputs are evaluated when next read (or by the default step_check)
+            err = self.step_check()
+        if err is not None:
+            self._step_restore(saved)
+            return self._refuse(f"step from t = {current_time} s with h = {step_size} s refused: {err}")
+        self.time = current_time + step_size
+        return True
+
+    def _check_step(self, current_time: float, step_size: float) -> Optional[bool]:
+        """False (refused, with the message logged) or None (the step may go on)."""
         if self._param_problems:
             return self._refuse("; ".join(self._param_problems))
         if self._bad_inputs:
@@ -343,20 +369,7 @@ class CoSimSlave(Fmi2Slave):
         if self._stop_time is not None and end > self._stop_time and not time_close(end, self._stop_time):
             return self._refuse(f"step from t = {current_time!r} s with h = {step_size!r} s ends at {end!r} s, "
                                 f"after the stop time {self._stop_time!r} s given in setupExperiment")
-        self._refresh()
-        if self._eval_problem:
-            return self._refuse(self._eval_problem)
-        saved = self._step_snapshot()
-        err = self.advance(current_time, step_size)
-        if err is None:
-            self._stepped = True
-            self._dirty = True  # outputs are evaluated when next read (or by the default step_check)
-            err = self.step_check()
-        if err is not None:
-            self._step_restore(saved)
-            return self._refuse(f"step from t = {current_time} s with h = {step_size} s refused: {err}")
-        self.time = current_time + step_size
-        return True
+        return None
 
     def step_check(self) -> Optional[str]:
         """After a step: an error text when the new states or outputs are not acceptable (the step is

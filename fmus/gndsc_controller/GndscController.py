@@ -198,7 +198,7 @@ class GndscController(CoSimSlave):
     def advance(self, t, h):
         c = self.core()
         xc = c.advance(self.xc, self._ev, self._measurement(), h)
-        if not np.all(np.isfinite(xc)):
+        if not np.isfinite(xc).all():
             return "a controller state became non-finite"
         self.xc = xc
         return None
