@@ -13,7 +13,9 @@ nominal 100 s closed loop (indirect design, switching on, h_c = 87000 ft, V_c = 
      order, three columns recorded): what the FMI coupling alone costs, the master's own floor;
 (b)  the same maths called directly in process, without FMI (``cosim.studies.inprocess.simulate``): the
      floor;
-(c)  libcosim (libcosimpy) on the same FMUs and step, connected directly, logging at WARNING.
+(c)  libcosim (libcosimpy) on the same FMUs and step, connected directly, logging at WARNING;
+(e)  Ecos (ecospy) on the same FMUs and step, connected directly, where ``ecospy`` is importable
+     (``--no-ecos`` skips it); compared at the final point only, as (c).
 
 Each case runs once untimed (warm-up: imports, FMU module loading), then ``--reps`` timed times;
 the table shows the median wall time (and min, and the median CPU time of the process, which
@@ -81,6 +83,11 @@ def machine() -> dict:
         info["libcosimpy"] = version("libcosimpy")
     except Exception:
         info["libcosimpy"] = None
+    try:
+        from importlib.metadata import version
+        info["ecospy"] = version("ecospy")
+    except Exception:
+        info["ecospy"] = None
     try:
         info["git"] = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"],
                                      capture_output=True, text=True, check=False).stdout.strip()
@@ -218,6 +225,40 @@ def run_libcosim(fmu_dir: Path, H: float, stop: float) -> dict:
     (de,) = obs.last_real_values(idx["gndsc"], [vr["gndsc"]["delta_e"]])
     del obs, ex
     return {"time": np.array([stop]), "h": np.array([h]), "V": np.array([V]), "delta_e": np.array([de])}
+
+
+# ---- (e) Ecos -------------------------------------------------------------------------------------
+def ecos_available() -> bool:
+    try:
+        import ecospy  # noqa: F401  (loads the Ecos library: fails without its run-time libraries)
+        return True
+    except (ImportError, OSError):
+        return False
+
+
+def run_ecos(fmu_dir: Path, H: float, stop: float) -> dict:
+    from ecospy import EcosSimulation, EcosSimulationStructure
+
+    ss = EcosSimulationStructure()
+    for inst, model in MODELS.items():
+        ss.add_model(inst, str(fmu_dir / f"{model}.fmu"))
+    for n in PLANT_OUT:
+        ss.make_real_connection(f"plant::{n}", f"gndsc::{n}")
+    ss.make_real_connection("plant::V", "pid::V")
+    ss.make_real_connection("gndsc::delta_e", "plant::delta_e")
+    ss.make_real_connection("pid::Phi", "plant::Phi")
+    sim = EcosSimulation(structure=ss, step_size=H)
+    try:
+        sim.init()
+        sim.step(int(round(stop / H)))
+        out = {k: np.array([sim.get_real(name)])
+               for k, name in (("h", "plant::h"), ("V", "plant::V"), ("delta_e", "gndsc::delta_e"))}
+        out["time"] = np.array([sim.get_time()])
+        sim.terminate()
+    finally:
+        sim.free()
+        ss.free()
+    return out
 
 
 # ---- --profile: where the time of (a) goes --------------------------------------------------------
@@ -379,6 +420,7 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", default=None, help="communication steps in s, comma separated (default 0.01,0.001)")
     ap.add_argument("--stop", type=float, default=STOP, help="simulated time [s] (default 100)")
     ap.add_argument("--no-libcosim", action="store_true", help="skip case (c)")
+    ap.add_argument("--no-ecos", action="store_true", help="skip case (e)")
     ap.add_argument("--profile", action="store_true",
                     help="only print the per-step split of (a) (master, FMI calls, each FMU class, maths) and exit")
     ap.add_argument("--json", default=str(ROOT / "benchmarks" / "results.json"), help="results file")
@@ -407,10 +449,12 @@ def main(argv=None) -> int:
              ("b", "in process, no FMI", run_inprocess)]
     if not args.no_libcosim:
         cases.append(("c", "libcosim", run_libcosim))
+    if not args.no_ecos and ecos_available():
+        cases.append(("e", "Ecos (ecospy)", run_ecos))
 
     info = machine()
     print(f"machine: {info['cpu']}, {info['nproc']} cores, Python {info['python']}, "
-          f"fmpy {info['fmpy']}, libcosimpy {info['libcosimpy']}, commit {info.get('git')}")
+          f"fmpy {info['fmpy']}, libcosimpy {info['libcosimpy']}, ecospy {info['ecospy']}, commit {info.get('git')}")
     print(f"closed loop {stop:g} s, reps {reps} (median), steps {', '.join(f'{h * 1e3:g} ms' for h in steps)}, "
           f"load average {os.getloadavg()[0]:.2f}")
     info["loadavg_start"] = os.getloadavg()
@@ -435,6 +479,9 @@ def main(argv=None) -> int:
             if "c" in row["cases"]:
                 row["ratio_a_c"] = a["median_s"] / row["cases"]["c"]["median_s"]
                 row["final_c_vs_a"] = {k: float(outs["c"][k][-1] - outs["a"][k][-1]) for k in ("h", "V", "delta_e")}
+            if "e" in row["cases"]:
+                row["ratio_a_e"] = a["median_s"] / row["cases"]["e"]["median_s"]
+                row["final_e_vs_a"] = {k: float(outs["e"][k][-1] - outs["a"][k][-1]) for k in ("h", "V", "delta_e")}
             row["a_vs_b"] = diff(outs["a"], outs["b"])
             row["a0_vs_b"] = diff(outs["a0"], outs["b"])
             results["runs"].append(row)
@@ -454,6 +501,8 @@ def main(argv=None) -> int:
         extra = f"  ratio (a)/(b) = {row['ratio_a_b']:.2f}   (a0)/(b) = {row['ratio_a0_b']:.2f}"
         if "ratio_a_c" in row:
             extra += f"   (a)/(c) = {row['ratio_a_c']:.2f}"
+        if "ratio_a_e" in row:
+            extra += f"   (a)/(e) = {row['ratio_a_e']:.2f}"
         print(extra)
         d = row["a_vs_b"]
         print("  (a) vs (b) max |diff|: " + ", ".join(f"{k} {d[k]['max_abs']:.3g} (rel {d[k]['max_rel']:.2g})"
@@ -461,6 +510,9 @@ def main(argv=None) -> int:
         if "final_c_vs_a" in row:
             print("  (c) - (a) at t = stop (Jacobi exchange in libcosim): "
                   + ", ".join(f"{k} {v:.3g}" for k, v in row["final_c_vs_a"].items()))
+        if "final_e_vs_a" in row:
+            print("  (e) - (a) at t = stop (Ecos' exchange): "
+                  + ", ".join(f"{k} {v:.3g}" for k, v in row["final_e_vs_a"].items()))
     info["loadavg_end"] = os.getloadavg()
     print(f"load average at the end {info['loadavg_end'][0]:.2f} (figures from a loaded machine are not comparable)")
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
