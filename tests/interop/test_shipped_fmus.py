@@ -185,18 +185,29 @@ def test_shipped_closed_loop_equals_inprocess_maths(fmu_dir, tmp_path, design):
     assert np.min(ref["m1"]) < 0.5 and np.max(ref["norm_w3"]) > 0  # the comparison covers both
 
 
+#: every column of the in-process loop and the master's name for it
+_INPROCESS_COLUMNS = {"V": "plant.V", "h": "plant.h", "alpha": "plant.alpha", "gamma": "plant.gamma",
+                      "theta": "plant.theta", "q": "plant.q", "delta_e": "gndsc.delta_e", "Phi": "pid.Phi",
+                      "h_r": "gndsc.h_r", "V_r": "pid.V_r", "m1": "gndsc.m1", "m3": "gndsc.m3",
+                      "u1r": "gndsc.u1r", "u3r": "gndsc.u3r", "norm_w1": "gndsc.norm_w1",
+                      "norm_w3": "gndsc.norm_w3"}
+
+
+@pytest.mark.parametrize("step, T", [(0.01, 20.0), (0.001, 5.0)], ids=["10ms", "1ms"])
 @pytest.mark.parametrize("design", [1, 2], ids=["indirect", "direct"])
-def test_master_equals_inprocess_bit_for_bit(fmu_dir, design):
+def test_master_equals_inprocess_bit_for_bit(fmu_dir, design, step, T):
     """README, Performance: "(a) and (b) trajectories are identical bit for bit": ``cosim.run`` (the
-    fmpy master on the built FMUs) against ``cosim.studies.inprocess.simulate``, 20 s at H = 10 ms.
-    Exact equality: any change of operation order in either shows here."""
+    fmpy master on the built FMUs) against ``cosim.studies.inprocess.simulate``, every column of the
+    in-process loop, 20 s at H = 10 ms and 5 s at H = 1 ms (the FMUs' lazy output evaluation and the
+    plant's split forces at another step). Exact equality: any change of operation order in either
+    shows here."""
     import cosim
-    T = 20.0
-    r = cosim.run(step=H, stop=T, set={"gndsc.design": design}, fmu_dir=str(fmu_dir))
-    ref = simulate(H=H, stop=T, gndsc=with_params(design=design))
-    for col, name in (("plant.h", "h"), ("plant.V", "V"), ("plant.gamma", "gamma"), ("plant.q", "q"),
-                      ("gndsc.delta_e", "delta_e"), ("pid.Phi", "Phi"), ("gndsc.m1", "m1")):
+    r = cosim.run(step=step, stop=T, set={"gndsc.design": design}, fmu_dir=str(fmu_dir))
+    ref = simulate(H=step, stop=T, gndsc=with_params(design=design))
+    np.testing.assert_array_equal(r.time, ref["time"])
+    for name, col in _INPROCESS_COLUMNS.items():
         np.testing.assert_array_equal(r[col], ref[name], err_msg=col)
+    assert np.min(ref["m1"]) < 0.5 and np.max(ref["norm_w3"]) > 0  # the comparison covers both
 
 
 _LIBCOSIM = textwrap.dedent('''
