@@ -33,6 +33,11 @@ class RbfGrid:
         self._nk = np.concatenate([np.full(n, -k) for n, k in zip(self.nodes, self._inv2s2)])
         ends = np.cumsum(self.nodes).tolist()
         self._parts = [slice(a, b) for a, b in zip([0] + ends[:-1], ends)]
+        # node k of the grid takes factor idx[d][k] of the concatenated 1-D factors along input d
+        # (C order, as the ravelled outer product of the factors)
+        starts = [0] + ends[:-1]
+        self._idx = [np.ascontiguousarray(ix + a, dtype=np.intp)
+                     for ix, a in zip(np.indices(self.nodes).reshape(len(self.nodes), -1), starts)]
 
     def __call__(self, xbar: Sequence[float]) -> np.ndarray:
         # The same elementwise operations as exp(-k * (x - c) ** 2) per input, in one array.
@@ -45,15 +50,14 @@ class RbfGrid:
         d *= d
         d *= self._nk
         e = np.exp(d)
-        parts = self._parts
-        if len(parts) == 1:
+        idx = self._idx
+        if len(idx) == 1:
             theta = e
         else:
-            outer = np.multiply.outer
-            theta = e[parts[0]]
-            for sl in parts[1:]:
-                theta = outer(theta, e[sl])
-            theta = theta.ravel()
+            # the outer product of the factors, ((e_0 e_1) e_2) ..., one gather per input
+            theta = e[idx[0]]
+            for ix in idx[1:]:
+                theta *= e[ix]
         return theta if self.scale == 1.0 else self.scale * theta
 
     def centre(self, i: int) -> np.ndarray:
