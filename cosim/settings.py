@@ -106,9 +106,17 @@ class RunSettings:
     @classmethod
     def from_keywords(cls, *, step=None, fmu_steps=None, scheme=Scheme.DEPENDENCY, order=None, start=None,
                       stop=None, output_interval=None, start_values=None, record=None, rollback_tol=None,
-                      min_step=None, rollback_strict=False) -> "RunSettings":
+                      min_step=None, rollback_strict=False, practical=False) -> "RunSettings":
         """The record from the keywords of :func:`cosim.run` (``rollback_tol``, ``min_step`` and
-        ``rollback_strict`` become a :class:`RollbackSettings`)."""
+        ``rollback_strict`` become a :class:`RollbackSettings`; ``practical=True`` puts the start
+        values of the shipped system's practical variant,
+        :data:`cosim.studies.scenario.PRACTICAL_SETTINGS`, before ``start_values``, which still win)."""
+        if practical:
+            from cosim.studies.scenario import PRACTICAL_SETTINGS
+
+            given = start_values or ()
+            given = [f"{k}={format_value(v)}" for k, v in given.items()] if isinstance(given, Mapping) else list(given)
+            start_values = tuple(f"{k}={format_value(v)}" for k, v in PRACTICAL_SETTINGS.items()) + tuple(given)
         rollback = None
         if rollback_tol is not None or min_step is not None:
             rollback = RollbackSettings(rollback_tol, min_step, bool(rollback_strict))
@@ -164,9 +172,9 @@ class RunSettings:
                 raise CosimError(f"order {','.join(self.order)}: expected each of {', '.join(names)} once")
             order = tuple(names.index(o) for o in self.order)
 
-        # the variables the master reads (every Real output) and sets (the connected inputs)
+        # the variables the master reads (every Real / FMI 3.0 Float64 output) and sets (the connected inputs)
         outputs = {n: [v.name for v in descriptions[n].modelVariables
-                       if v.causality == "output" and v.type == "Real"] for n in names}
+                       if v.causality == "output" and v.type in ("Real", "Float64")] for n in names}
         inputs: Dict[str, List[str]] = {n: [] for n in names}
         for c in resolved_system.connections:
             if c.end_connector not in inputs[c.end_element]:

@@ -286,6 +286,8 @@ def add_subcommand(sub) -> None:
     p.add_argument("--grid", action="append", metavar="INSTANCE.VAR=LO:HI:N|V1,V2,...",
                    help="grid axis (repeatable; cartesian product): N points from LO to HI, or a list")
     p.add_argument("--set", action="append", metavar="INSTANCE.VAR=VALUE", help="value for every run (repeatable)")
+    p.add_argument("--practical", action="store_true", help="beyond the paper: every run with gndsc.variant = 1, "
+                   "pid.limits = true, pid.Phi_max = 1.0, plant.limits = true (--set values still win)")
     p.add_argument("--stop", type=float, default=100.0, metavar="T", help="stop time [s] (default 100)")
     p.add_argument("--step", type=float, default=0.01, metavar="H", help="communication step [s] (default 0.01)")
     p.add_argument("--settle", type=float, metavar="T",
@@ -298,6 +300,8 @@ def add_subcommand(sub) -> None:
     p.add_argument("--serial", action="store_true", help="run in this process, one case after another (no Dask)")
     p.add_argument("--fmus", metavar="DIR", help="folder with the FMU files (default build/fmus, built when missing "
                    "or older than fmus/)")
+    p.add_argument("--fmi-version", type=int, choices=(2, 3), default=2,
+                   help="without --fmus: 3 runs the FMI 3.0 set in build/fmus3 (default 2: build/fmus)")
     p.add_argument("--out", default="out/campaign", metavar="DIR",
                    help="output folder: campaign.csv, campaign.png, histograms.png (default out/campaign)")
     p.add_argument("--no-plot", action="store_true", help="no figures")
@@ -309,6 +313,10 @@ def command(args) -> int:
     prog = "hfv-cosim campaign"
     try:
         fixed = dict(parse_set(s) for s in (args.set or []))
+        if getattr(args, "practical", False):
+            from cosim.studies.scenario import PRACTICAL_SETTINGS
+
+            fixed = {**PRACTICAL_SETTINGS, **fixed}
         if args.design is not None:
             if "gndsc.design" in fixed:
                 raise CosimError("--design and --set gndsc.design: give one of them")
@@ -330,7 +338,7 @@ def command(args) -> int:
         if fmu_dir is None:
             from cosim.build import ensure_default_fmus
 
-            fmu_dir = ensure_default_fmus()
+            fmu_dir = ensure_default_fmus(args.fmi_version)
         cases = typed_cases(cases, fmu_dir, args.stop, args.step)
     except CosimError as e:
         print(f"{prog}: error: {e}", file=sys.stderr)

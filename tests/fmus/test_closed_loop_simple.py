@@ -163,7 +163,7 @@ def test_reference_is_the_prefilter_step_response(run):
 
 
 def test_fmu_loop_equals_the_source_maths(run):
-    """This loop of the FMUs as built against ``cosim.inprocess.simulate`` on the source maths, bit
+    """This loop of the FMUs as built against ``cosim.studies.inprocess.simulate`` on the source maths, bit
     for bit over 100 s. In a fresh process the same comparison is made in test_shipped_fmus.py; here
     it holds as long as the in-process FMUs run their bundled code (per-build isolation)."""
     from cosim.studies.inprocess import simulate, with_params
