@@ -351,9 +351,10 @@ class Gndsc:
 
         if p.design == INDIRECT:
             # Step 1: (23)-(25), adaptation (28)-(29)
-            m1 = 1.0 * B(xb1) if B else 1.0
+            B1 = B(xb1) if B else 1.0  # B(xb1) of m1 and m3, evaluated once
+            m1 = 1.0 * B1 if B else 1.0
             th1 = self.nn1([xb1])
-            u1N = float(w1 @ th1)
+            u1N = float(w1.dot(th1))
             u1r = f1U * tanh(x1t * f1U / p.w1)
             theta_g1 = qS / V
             g1_hat = Wg1 * theta_g1
@@ -367,9 +368,9 @@ class Gndsc:
             # Step 3: (36)-(38), adaptation (40)-(41)
             xdot3d = (x3c - x3d) / p.alpha3
             x3t = x3 - x3d
-            m3 = 1.0 * B(xb1) * B(xb2) * B(xb3) if B else 1.0
+            m3 = 1.0 * B1 * B(xb2) * B(xb3) if B else 1.0
             th3 = self.nn3([xb1, xb2, xb3])
-            u3N = float(w3 @ th3)
+            u3N = float(w3.dot(th3))
             u3r = f3U * tanh(x3t * f3U / p.w3)
             theta_g3 = qS
             g3_hat = Wg3 * theta_g3
@@ -380,9 +381,10 @@ class Gndsc:
         else:
             # Step 1: (59)-(61), adaptation (64)-(65)
             xb1d = (2.0 * gammadot_d - w4s) / w4d
-            m1 = 1.0 * B(xb1) * B(xb1d) if B else 1.0
+            B1 = B(xb1) if B else 1.0  # B(xb1) of m1 and m3, evaluated once
+            m1 = 1.0 * B1 * B(xb1d) if B else 1.0
             th1 = self.nn1([xb1, xb1d])
-            u1N = float(w1 @ th1)
+            u1N = float(w1.dot(th1))
             H1 = f1U + abs(gammadot_d)
             chi1 = H1 * x1t
             t1 = tanh(chi1 / p.w1)
@@ -398,9 +400,9 @@ class Gndsc:
             xdot3d = (x3c - x3d) / p.alpha3
             x3t = x3 - x3d
             xb3d = (2.0 * xdot3d - w5s) / w5d
-            m3 = 1.0 * B(xb1) * B(xb2) * B(xb3) * B(xb3d) if B else 1.0
+            m3 = 1.0 * B1 * B(xb2) * B(xb3) * B(xb3d) if B else 1.0
             th3 = self.nn3([xb1, xb2, xb3, xb3d])
-            u3N = float(w3 @ th3)
+            u3N = float(w3.dot(th3))
             H3 = f3U + abs(xdot3d)
             chi3 = H3 * x3t
             t3 = tanh(chi3 / p.w3)
