@@ -96,14 +96,6 @@ class Bound:
         return f"{lb}{left}, {right}{rb}"
 
 
-_IMMUTABLE = (float, int, bool, str, type(None))
-
-
-def _copy(value):
-    """copy.deepcopy, without the call for the immutable scalars that hidden states mostly are."""
-    return value if type(value) in _IMMUTABLE else copy.deepcopy(value)
-
-
 #: Relative tolerance (absolute below 1 s) for times passed by the importer, as the Reference FMUs'
 #: ``isClose``: libcosim, for one, passes times computed from integer nanoseconds.
 TIME_RTOL = 1e-9
@@ -322,7 +314,8 @@ class SlaveCore:
         self._dirty = False
 
     def _get_floats(self, vrs):
-        self._refresh()
+        if self._dirty:
+            self._refresh()
         key = tuple(vrs)
         getter = self._real_getters.get(key)
         if getter is None:
@@ -346,20 +339,13 @@ class SlaveCore:
         return getter
 
     def _structure(self):
-        """Cached names used on every step (the variables are all declared in __init__)."""
+        """Cached output names and one getter for them (the variables are all declared in __init__)."""
         if self._cache_key != len(self.vars):
             outputs = self._names("output")
             self._outputs = outputs
             self._outputs_get = (operator.attrgetter(*outputs) if len(outputs) > 1
                                  else (lambda o, _g=operator.attrgetter(*outputs): (_g(o),)) if outputs
                                  else (lambda o: ()))
-            plain = [v.name for vr, v in self.vars.items() if vr in self._plain and v.setter is not None]
-            other = [v for vr, v in self.vars.items() if not (vr in self._plain and v.setter is not None)]
-            self._plain_names = plain
-            self._plain_get = (operator.attrgetter(*plain) if len(plain) > 1
-                               else (lambda o, _g=operator.attrgetter(*plain): (_g(o),)) if plain
-                               else (lambda o: ()))
-            self._other_vars = other
             self._cache_key = len(self.vars)
 
     def _refuse(self, msg: str) -> bool:
@@ -367,6 +353,31 @@ class SlaveCore:
         return False
 
     def do_step(self, current_time: float, step_size: float) -> bool:
+        stop = self._stop_time
+        if not (current_time == self.time and abs(current_time) < math.inf and 0.0 < step_size < math.inf
+                and not self._param_problems and not self._bad_inputs
+                and (stop is None or current_time + step_size <= stop)):
+            refused = self._check_step(current_time, step_size)  # the checks one by one, with messages
+            if refused is not None:
+                return refused
+        if self._dirty:
+            self._refresh()
+        if self._eval_problem:
+            return self._refuse(self._eval_problem)
+        saved = self._step_snapshot()
+        err = self.advance(current_time, step_size)
+        if err is None:
+            self._stepped = True
+            self._dirty = True  # outputs are evaluated when next read (or by the default step_check)
+            err = self.step_check()
+        if err is not None:
+            self._step_restore(saved)
+            return self._refuse(f"step from t = {current_time} s with h = {step_size} s refused: {err}")
+        self.time = current_time + step_size
+        return True
+
+    def _check_step(self, current_time: float, step_size: float) -> Optional[bool]:
+        """False (refused, with the message logged) or None (the step may go on)."""
         if self._param_problems:
             return self._refuse("; ".join(self._param_problems))
         if self._bad_inputs:
@@ -384,22 +395,15 @@ class SlaveCore:
         if self._stop_time is not None and end > self._stop_time and not time_close(end, self._stop_time):
             return self._refuse(f"step from t = {current_time!r} s with h = {step_size!r} s ends at {end!r} s, "
                                 f"after the stop time {self._stop_time!r} s given in setupExperiment")
+        return None
+
+    def step_check(self) -> Optional[str]:
+        """After a step: an error text when the new states or outputs are not acceptable (the step is
+        then refused and undone), else None. The default evaluates every output with the inputs
+        held and checks each is finite; a subclass checks its states and the outputs that depend on
+        them only, cheaper, and leaves the rest to the next evaluation (see :meth:`_refresh`)."""
         self._refresh()
-        if self._eval_problem:
-            return self._refuse(self._eval_problem)
-        saved = self._step_snapshot()
-        err = self.advance(current_time, step_size)
-        if err is None:
-            self._stepped = True
-            self._dirty = True
-            self._refresh()
-            err = self._nonfinite_output()
-        if err is not None:
-            self._step_restore(saved)
-            return self._refuse(f"step from t = {current_time} s with h = {step_size} s refused: {err}")
-        self.time = current_time + step_size
-        self._stepped = True
-        return True
+        return self._eval_problem or self._nonfinite_output()
 
     def _nonfinite_output(self) -> Optional[str]:
         self._structure()
@@ -414,39 +418,22 @@ class SlaveCore:
 
     # ---- snapshot around a step ----------------------------------------------------------------
     def _step_snapshot(self):
-        """What :meth:`_get_fmu_state` saves, kept in Python objects (no name dict, no lists of
-        arrays): the values of the variables, copies of the hidden state, the flags. A refused step
-        restores it with :meth:`_step_restore`, to the same effect as ``_set_fmu_state``."""
+        """What a step changes: the hidden state and the flags. :meth:`advance` changes nothing else
+        (inputs and parameters are held; outputs are evaluated from them and the states) and
+        replaces a hidden array rather than writing into it, so references are kept, not copies.
+        A refused step restores them with :meth:`_step_restore`."""
         cls = type(self)
         if cls._get_fmu_state is not SlaveCore._get_fmu_state or cls._set_fmu_state is not SlaveCore._set_fmu_state:
             return self._get_fmu_state()  # a subclass saves more: use its own state
-        self._structure()
-        hidden = []
-        for a in self.hidden_state:
-            value = getattr(self, a)
-            if isinstance(value, np.ndarray):
-                hidden.append((a, True, value.copy()))
-            else:
-                hidden.append((a, False, _copy(value)))
-        return (self._plain_get(self), [v.getter() for v in self._other_vars], hidden,
-                (_copy(self.time), self._dirty, self._initialized, self._stepped),
-                dict(self._bad_inputs), list(self._param_problems))
+        return [getattr(self, a) for a in self.hidden_state], self._dirty, self._stepped
 
     def _step_restore(self, saved):
         if isinstance(saved, dict):
             self._set_fmu_state(saved)
             return
-        values, others, hidden, flags, bad, problems = saved
-        for name, value in zip(self._plain_names, values):
-            setattr(self, name, value)
-        for v, value in zip(self._other_vars, others):
-            if v.setter is not None:
-                v.setter(value)
-        for a, is_array, value in hidden:
-            setattr(self, a, np.array(value, dtype=float) if is_array else _copy(value))
-        self.time, self._dirty, self._initialized, self._stepped = flags
-        self._bad_inputs = dict(bad)
-        self._param_problems = list(problems)
+        hidden, _, self._stepped = saved
+        for a, value in zip(self.hidden_state, hidden):
+            setattr(self, a, value)
         self._dirty = True  # outputs are recomputed from the restored inputs and states
         self._state_restored()
 
