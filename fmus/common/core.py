@@ -304,10 +304,21 @@ class SlaveCore:
             if self._param_problems:
                 return
             self.initialize()
+        self._structure()
+        before = self._outputs_get(self)
         try:
             self.update_outputs()
         except (ArithmeticError, ValueError) as e:
             self._eval_problem = f"outputs cannot be evaluated at t = {self.time} s: {e}"
+            self.log(self._eval_problem, status=self._ERROR)
+            return
+        total = sum(self._outputs_get(self))
+        if total - total != 0.0:  # an output is inf or nan: it does not leave the FMU
+            bad = next(n for n in self._outputs if not math.isfinite(getattr(self, n)))
+            self._eval_problem = (f"output {bad} would be {getattr(self, bad)} at t = {self.time} s with the "
+                                  "current inputs: the last finite outputs are kept and doStep is refused")
+            for name, value in zip(self._outputs, before):
+                setattr(self, name, value)
             self.log(self._eval_problem, status=self._ERROR)
             return
         self._eval_problem = None
