@@ -449,3 +449,31 @@ def test_cli_run_rebuilds_stale_default_fmus(fmu_dir, tmp_path):
     assert (d / "HfvPlant.fmu").stat().st_mtime > 1e9
     p = _cli(tmp_path, "run", "--stop", "0.1", "--out", tmp_path / "r.csv", "--quiet")
     assert p.returncode == 0 and "building" not in p.stderr, p.stderr
+
+
+def test_an_output_that_would_be_non_finite_never_leaves_the_controller(fmu_dir):
+    """README, "Bad input": no non-finite value leaves an FMU as an output. A finite but enormous gain
+    (ind_k3 = 1e308 1/s, inside its declared range) and then a pitch rate of 50 rad/s make (36)
+    overflow: getReal returns the last finite delta_e (without the check it returned inf) and the
+    next doStep returns fmi2Discard; with the pitch rate back, the FMU steps again."""
+    import math
+
+    f, vr, d = _slave(fmu_dir / "GndscController.fmu", "nf")
+    try:
+        f.setReal([vr["ind_k3"]], [1e308])
+        f.exitInitializationMode()
+        f.doStep(0.0, 0.01)
+        before = f.getReal([vr["delta_e"]])
+        assert math.isfinite(before[0])
+        f.setReal([vr["q"]], [50.0])
+        assert f.getReal([vr["delta_e"]]) == before
+        with pytest.raises(FMICallException) as err:
+            f.doStep(0.01, 0.01)
+        assert err.value.status == FMI2_DISCARD
+        f.setReal([vr["q"]], [0.0])
+        f.doStep(0.01, 0.01)
+        assert all(math.isfinite(x) for x in f.getReal([vr["delta_e"], vr["x3c"], vr["x2c"]]))
+    finally:
+        f.terminate()
+        f.freeInstance()
+        shutil.rmtree(d, ignore_errors=True)
