@@ -253,3 +253,35 @@ def test_all_workers_lost_then_resume_gives_the_uninterrupted_rows(cluster, fmu_
     assert p.returncode == 0, err
     assert f"10 runs ({done} already in {csv}, {10 - done} to run)" in err
     assert csv.read_text() == serial
+
+
+def test_the_only_worker_dies_and_a_new_one_joins_mid_campaign(cluster, fmu_dir, tmp_path):
+    """Workers that join mid-campaign are used: the only worker is killed after two rows, a new one
+    joins while the campaign waits (--worker-timeout 60), and the campaign completes with every row
+    equal to the serial one (the run in flight on the dead worker is retried on the new one)."""
+    argv = ["--samples", "8", "--seed", "5"]
+    out = tmp_path / "j"
+    csv = out / "campaign.csv"
+    w = cluster.worker("w1")
+    p = subprocess.Popen(_campaign("--fmus", str(fmu_dir), "--scheduler", cluster.address, "--out", str(out),
+                                   "--worker-timeout", "60", *argv), cwd=ROOT, stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    try:
+        t0 = time.monotonic()
+        while not (csv.is_file() and len(csv.read_text().splitlines()) >= 3):  # header and two rows
+            assert p.poll() is None and time.monotonic() - t0 < 180, p.communicate()
+            time.sleep(0.05)
+        w.send_signal(signal.SIGKILL)
+        cluster.worker("w2")
+        _, err = p.communicate(timeout=180)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 0, err
+    rows = csv.read_text().splitlines()
+    serial = _serial_csv(fmu_dir, tmp_path, *argv).splitlines()
+    assert len(rows) == 9
+    # the run in flight when w1 died is retried (attempts 2); otherwise the rows are the serial ones
+    assert [ln.split(",")[0] for ln in rows[1:]] == [ln.split(",")[0] for ln in serial[1:]]
+    same = sum(a == b for a, b in zip(rows[1:], serial[1:]))
+    assert same >= 7, (rows, serial)
