@@ -185,7 +185,8 @@ def run_all(cases: Sequence[Case] = CASES, designs: Sequence[str] = tuple(DESIGN
     return run_all(_job, todo, backend="processes", jobs=jobs)
 
 
-def _fmt(v, nd=2) -> str:
+def format_cell(v, nd=2) -> str:
+    """A table cell: yes/**no**, - for nan, never for inf, ``nd`` decimals (exponent form from 1e5)."""
     if isinstance(v, bool):
         return "yes" if v else "**no**"
     if isinstance(v, float):
@@ -219,13 +220,13 @@ def markdown(rows: Sequence[Dict[str, object]], step: float, stop: float) -> str
                 first = first or r
                 if r["bounded"]:
                     tag = "holds" if r["holds"] else "bounded, not holding"
-                    cells.append(f"{tag} / {_fmt(r['t_re'], 1)} / {_fmt(r['e_h'])} / {_fmt(r['peak_de_deg'], 0)}")
+                    cells.append(f"{tag} / {format_cell(r['t_re'], 1)} / {format_cell(r['e_h'])} / {format_cell(r['peak_de_deg'], 0)}")
                 elif isinstance(r["t_fail"], float) and math.isnan(r["t_fail"]):
-                    cells.append(f"**tumbles** (|alpha| > 90 deg) / peak alpha {_fmt(r['peak_alpha_deg'], 0)} deg"
-                                 f" / {_fmt(r['peak_de_deg'], 0)}")
+                    cells.append(f"**tumbles** (|alpha| > 90 deg) / peak alpha {format_cell(r['peak_alpha_deg'], 0)} deg"
+                                 f" / {format_cell(r['peak_de_deg'], 0)}")
                 else:
-                    cells.append(f"**diverges** at {_fmt(r['t_fail'])} s / peak alpha "
-                                 f"{_fmt(r['peak_alpha_deg'], 0)} deg / {_fmt(r['peak_de_deg'], 0)}")
+                    cells.append(f"**diverges** at {format_cell(r['t_fail'])} s / peak alpha "
+                                 f"{format_cell(r['peak_alpha_deg'], 0)} deg / {format_cell(r['peak_de_deg'], 0)}")
             out.append(f"| {name} | {first['gamma0']:+.3f} | {first['theta0']:+.3f} | {first['q0']:+.2f} | "
                        + " | ".join(cells) + " |")
         out.append("")

@@ -31,6 +31,8 @@ from typing import Dict, List, Optional
 
 import numpy as np
 
+from cosim.studies.global_claim import format_cell
+
 DEG = math.pi / 180.0
 THETA0 = 3.5 * DEG
 DE_MAX = 0.5236                   # rad: the plant's elevator limit
@@ -257,26 +259,14 @@ def run_jobs(todo, jobs: int = 1) -> List[Dict[str, object]]:
     return run_all(_job, todo, backend="processes", jobs=jobs)
 
 
-def _f(v, nd=2) -> str:
-    if isinstance(v, bool):
-        return "yes" if v else "**no**"
-    if isinstance(v, float):
-        if math.isnan(v):
-            return "-"
-        if math.isinf(v):
-            return "never"
-        return f"{v:.{nd}f}" if abs(v) < 1e5 else f"{v:.2e}"
-    return str(v)
-
-
 def cell(r) -> str:
     if not r["bounded"]:
         if r["t_end"] >= r["stop"] - 1e-9:
-            return f"**tumbles** (peak alpha {_f(r['peak_alpha_deg'], 0)} deg, peak command {_f(r['peak_de_deg'], 0)} deg)"
+            return f"**tumbles** (peak alpha {format_cell(r['peak_alpha_deg'], 0)} deg, peak command {format_cell(r['peak_de_deg'], 0)} deg)"
         return f"**diverges** at {r['t_end']:.2f} s (the plant refused a step)"
-    ev = f", e_V {_f(r['e_V'])} ft/s" if r.get("kind", "") == "nominal" or r["case"] == "nominal" else ""
-    return (f"{'**meets**' if r['target'] else 'misses'}: e_h {_f(r['e_h'], 3)} ft{ev}, t_re {_f(r['t_re'], 1)} s, "
-            f"peak {_f(r['peak_de_deg'], 1)} deg, TV {_f(r['tv_de'])} rad, h loss {_f(r['min_h_loss'], 0)} ft")
+    ev = f", e_V {format_cell(r['e_V'])} ft/s" if r.get("kind", "") == "nominal" or r["case"] == "nominal" else ""
+    return (f"{'**meets**' if r['target'] else 'misses'}: e_h {format_cell(r['e_h'], 3)} ft{ev}, t_re {format_cell(r['t_re'], 1)} s, "
+            f"peak {format_cell(r['peak_de_deg'], 1)} deg, TV {format_cell(r['tv_de'])} rad, h loss {format_cell(r['min_h_loss'], 0)} ft")
 
 
 def table(rows, title: str) -> List[str]:
