@@ -86,3 +86,27 @@ def libcosim_ssp(ssp, stop, h, columns, given_step=True):
     ts, refs = libcosim_observe(ex, columns, n)
     assert ex.simulate_until(int(round(stop * 1e9)))
     return libcosim_collect(ts, refs, n)
+
+
+def c_host_env(fmu_files):
+    """Environment of a host without Python for the given FMU files: LD_PRELOAD of this Python's
+    libpython and PYTHONPATH to where it finds what the bundles import (the embedded interpreter sees
+    the base installation only); nothing of the project's source. None when this Python has no
+    shared libpython."""
+    import os
+    import sys
+
+    from cosim import doctor
+
+    info0 = doctor.python_info(sys.executable)
+    mods = sorted({m for f in fmu_files for m in doctor.bundle_imports(f, info0["stdlib"])[1]})
+    info = doctor.python_info(sys.executable, mods)
+    lib = doctor.libpython(info)
+    if lib is None:
+        return None
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONHOME", "LD_PRELOAD")}
+    env["LD_PRELOAD"] = str(lib)
+    dirs = [d for d in dict.fromkeys(info["modules"].values()) if d]
+    if dirs:
+        env["PYTHONPATH"] = os.pathsep.join(dirs)
+    return env

@@ -11,6 +11,7 @@ import zipfile
 import pytest
 
 from cosim import doctor
+from helpers import c_host_env
 
 pytestmark = [pytest.mark.slow,
               pytest.mark.skipif(shutil.which("valgrind") is None, reason="valgrind not installed"),
@@ -38,17 +39,9 @@ def test_c_host_exit_has_no_invalid_access(fmu_dir, tmp_path):
         pytest.skip("no C compiler")
     (tmp_path / "host").mkdir()
     host = doctor.compile_host(tmp_path / "host")
-    info0 = doctor.python_info(sys.executable)
-    mods = sorted(doctor.bundle_imports(fmu_dir / "HfvPlant.fmu", info0["stdlib"])[1])
-    info = doctor.python_info(sys.executable, mods)
-    lib = doctor.libpython(info)
-    if lib is None:
+    env = c_host_env([fmu_dir / "HfvPlant.fmu"])
+    if env is None:
         pytest.skip("this Python has no shared libpython")
-    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONHOME", "LD_PRELOAD")}
-    env["LD_PRELOAD"] = str(lib)
-    dirs = [d for d in dict.fromkeys(info["modules"].values()) if d]
-    if dirs:
-        env["PYTHONPATH"] = os.pathsep.join(dirs)
     with zipfile.ZipFile(fmu_dir / "HfvPlant.fmu") as z:
         z.extractall(tmp_path / "HfvPlant")
     rc, out, err = _valgrind([str(host), "check", str(tmp_path / "HfvPlant")], env, tmp_path)

@@ -3,7 +3,6 @@
 The host dlopens each FMU binary with libpython preloaded (pythonfmu's binary does not link it),
 runs the closed loop in the master's dependency order and must equal ``hfv-cosim run``.
 """
-import os
 import shutil
 import subprocess
 import sys
@@ -13,6 +12,7 @@ import numpy as np
 import pytest
 
 from cosim import doctor
+from helpers import c_host_env
 
 FMUS = ("HfvPlant", "GndscController", "VelocityPid")
 
@@ -28,17 +28,9 @@ def host(tmp_path_factory):
 def host_env(fmu_dir):
     """LD_PRELOAD of this Python's libpython, PYTHONPATH to where it finds what the bundles import
     (the embedded interpreter sees the base installation only); nothing of the project's source."""
-    info0 = doctor.python_info(sys.executable)
-    mods = sorted({m for f in FMUS for m in doctor.bundle_imports(fmu_dir / f"{f}.fmu", info0["stdlib"])[1]})
-    info = doctor.python_info(sys.executable, mods)
-    lib = doctor.libpython(info)
-    if lib is None:
+    env = c_host_env([fmu_dir / f"{f}.fmu" for f in FMUS])
+    if env is None:
         pytest.skip("this Python has no shared libpython")
-    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONHOME", "LD_PRELOAD")}
-    env["LD_PRELOAD"] = str(lib)
-    dirs = [d for d in dict.fromkeys(info["modules"].values()) if d]
-    if dirs:
-        env["PYTHONPATH"] = os.pathsep.join(dirs)
     return env
 
 
