@@ -64,8 +64,9 @@ def load_implementation(resources):
     loaded = sys.modules.get(package)
     if loaded is not None and os.path.dirname(os.path.realpath(loaded.__file__)) != os.path.realpath(root):
         # the same build loaded before from another folder: reuse it only if the files are the same
-        if _content_hash(os.path.dirname(loaded.__file__)) != _content_hash(root):
-            package = f"{package}_{_content_hash(root)}"
+        mine = _content_hash(root)
+        if _content_hash(os.path.dirname(loaded.__file__)) != mine:
+            package = f"{package}_{mine}"
     if package not in sys.modules:
         spec = importlib.util.spec_from_file_location(
             package, os.path.join(root, "__init__.py"), submodule_search_locations=[root])
