@@ -11,7 +11,7 @@ process has loaded and links no libpython. So:
 The doctor looks at one Python (``--python``, default the running one) and the FMUs (``--fmus``,
 default ``build/fmus``): the library to preload, the modules the bundles import and where the
 embedded interpreter finds them, then a real load-instantiate-step-free of each FMU in a C host
-(hosts/c/fmi2_host.c, compiled on the fly with the system C compiler) in the environment it
+(cosim/hosts/c/fmi2_host.c, compiled on the fly with the system C compiler) in the environment it
 proposes. It prints the environment lines to use and, for each problem, one line starting with
 ``problem:``; the exit status is 1 when there is a problem.
 """
@@ -32,9 +32,9 @@ from typing import Dict, List, Optional, Sequence
 FMU_FILES = ("HfvPlant.fmu", "GndscController.fmu", "VelocityPid.fmu")
 # CPython minor versions the FMUs were run on (tests/test_other_pythons.py, docs/use_in_other_tools.md)
 SUPPORTED = ((3, 8), (3, 13))
-ROOT = Path(__file__).resolve().parent.parent
-HOST_SOURCE = ROOT / "hosts" / "c" / "fmi2_host.c"
-HOST_INCLUDE = ROOT / "hosts" / "c" / "fmi2"
+HERE = Path(__file__).resolve().parent   # the C host ships inside the package
+HOST_SOURCE = HERE / "hosts" / "c" / "fmi2_host.c"
+HOST_INCLUDE = HERE / "hosts" / "c" / "fmi2"
 
 # run by the Python under test: what the doctor needs to know about it (JSON on stdout)
 _PROBE = r"""
@@ -100,12 +100,12 @@ def find_compiler() -> Optional[str]:
 
 
 def compile_host(dest: Path | str, cc: Optional[str] = None) -> Path:
-    """Compile hosts/c/fmi2_host.c into ``dest``; return the executable. Raises RuntimeError."""
+    """Compile cosim/hosts/c/fmi2_host.c into ``dest``; return the executable. Raises RuntimeError."""
     cc = cc or find_compiler()
     if cc is None:
         raise RuntimeError("no C compiler found (cc, gcc or clang on PATH, or $CC)")
     if not HOST_SOURCE.is_file():
-        raise RuntimeError(f"C host source {HOST_SOURCE} not found (it is in the project's source tree)")
+        raise RuntimeError(f"C host source {HOST_SOURCE} not found (it ships inside the cosim package: reinstall hfv-cosim)")
     exe = Path(dest) / "fmi2_host"
     cmd = [cc, "-O2", "-std=c99", "-I", str(HOST_INCLUDE), "-o", str(exe), str(HOST_SOURCE), "-ldl", "-lm"]
     p = subprocess.run(cmd, capture_output=True, text=True)

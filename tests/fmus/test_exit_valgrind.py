@@ -1,6 +1,6 @@
 """pythonfmu 0.7.0's double release of its interpreter keeper at process exit, compensated by the
 FMUs (fmus/common/entry_template.py), checked under valgrind in both kinds of host: a Python host
-(fmpy) and a host without Python (hosts/c/fmi2_host.c). Without the compensation valgrind reports an
+(fmpy) and a host without Python (cosim/hosts/c/fmi2_host.c). Without the compensation valgrind reports an
 invalid access in ``finalizePythonInterpreter`` at exit, in both."""
 import os
 import shutil

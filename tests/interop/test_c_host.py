@@ -1,4 +1,4 @@
-"""The FMUs in a host without Python: hosts/c/fmi2_host.c, compiled with the system C compiler.
+"""The FMUs in a host without Python: cosim/hosts/c/fmi2_host.c, compiled with the system C compiler.
 
 The host dlopens each FMU binary with libpython preloaded (pythonfmu's binary does not link it),
 runs the closed loop in the master's dependency order and must equal ``hfv-cosim run``.

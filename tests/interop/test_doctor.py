@@ -79,3 +79,55 @@ def test_unknown_python_is_one_line(fmu_dir, tmp_path):
     assert p.returncode == 1
     assert len(p.stderr.strip().splitlines()) == 1
     assert p.stderr.startswith(f"problem: Python {tmp_path / 'python9'}: ")
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(doctor.find_compiler() is None, reason="no C compiler")
+def test_installed_wheel_builds_runs_and_doctors_outside_the_source_tree(tmp_path):
+    """What `pip install hfv-cosim` gives a user: the wheel (built from this tree) installed into a
+    venv that sees this Python's dependencies but not the source tree (fails if a file the commands
+    need, such as the C host's source, is left out of the wheel); from an empty folder it
+    builds the FMUs, runs 1 s of the loop, and `doctor` compiles its C host from the package."""
+    import os
+    from pathlib import Path
+    root = Path(__file__).resolve().parents[2]
+    if doctor.libpython(doctor.python_info(sys.executable)) is None:
+        pytest.skip("this Python has no shared libpython")
+    src = tmp_path / "src"      # a copy without build/ (setuptools would reuse a stale build/lib)
+    shutil.copytree(root, src, ignore=shutil.ignore_patterns(".git", "build", "out", "__pycache__", "*.egg-info",
+                                                              ".venv*", "venv"))
+    wheels = tmp_path / "wheels"
+    r = subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "-w", str(wheels), str(src)],
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    (wheel,) = wheels.glob("hfv_cosim-*.whl")
+    venv = tmp_path / "venv"
+    subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, timeout=300)
+    py = venv / "bin" / "python"
+    # the dependencies: this interpreter's site-packages as plain path entries (not site dirs, so an
+    # editable install of the project there is not activated)
+    purelib = subprocess.run([str(py), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+                             capture_output=True, text=True, check=True).stdout.strip()
+    import site
+    Path(purelib, "deps.pth").write_text("\n".join(dict.fromkeys(site.getsitepackages())) + "\n")
+    r = subprocess.run([str(py), "-m", "pip", "install", "-q", "--no-deps", "--force-reinstall", str(wheel)],
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONHOME")}
+    work = tmp_path / "user"
+    work.mkdir()
+    exe = str(venv / "bin" / "hfv-cosim")
+    where = subprocess.run([str(py), "-c", "import cosim; print(cosim.__file__)"], capture_output=True, text=True,
+                           cwd=work, env=env)
+    assert str(venv) in where.stdout, f"the test must use the installed package, not {where.stdout}"
+    r = subprocess.run([exe, "build", "--out", "fmus_out"], capture_output=True, text=True, cwd=work, env=env,
+                       timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    r = subprocess.run([exe, "run", "--fmus", "fmus_out", "--stop", "1", "--out", "run.csv"], capture_output=True,
+                       text=True, cwd=work, env=env, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert (work / "run.csv").read_text().startswith("time,")
+    r = subprocess.run([exe, "doctor", "--fmus", "fmus_out"], capture_output=True, text=True, cwd=work, env=env,
+                       timeout=600)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    assert r.stdout.splitlines()[-1] == "ok: the FMUs run in this environment"
