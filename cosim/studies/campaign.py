@@ -283,6 +283,7 @@ def run_campaign(cases: List[dict], fmu_dir, stop: float, step: float = 0.01, se
     tag = uuid.uuid4().hex[:12]
     settings = dict(stop=stop, step=step, settle=default_settle(stop) if settle is None else settle, tag=tag)
     info = {} if info is None else info
+    info["scratch"] = str(Path(tempfile.gettempdir()) / f"hfv-campaign-{tag}")   # removed at the end
     t0 = _time.perf_counter()
     failed = 0
 
@@ -312,7 +313,7 @@ def run_campaign(cases: List[dict], fmu_dir, stop: float, step: float = 0.01, se
                 info["missing"] = [cases[k]["run"] for k in info["missing"]]
                 rows = [r for r in rows if r is not None]
     finally:
-        shutil.rmtree(Path(tempfile.gettempdir()) / f"hfv-campaign-{tag}", ignore_errors=True)
+        shutil.rmtree(info["scratch"], ignore_errors=True)
     info["wall_s"] = _time.perf_counter() - t0
     return rows
 

@@ -169,9 +169,8 @@ def test_killed_worker_loses_only_its_run(fmu_dir, serial_rows):
     lines = C.summary_lines(rows)
     assert lines[0] == "4 runs: 2 completed, 2 bounded, 2 failed"
     assert any(ln.startswith("  killed worker: 1 (runs 1)") for ln in lines)
-    import tempfile
-    assert not [p for p in os.listdir(tempfile.gettempdir()) if p.startswith("hfv-campaign-")
-                and os.path.getmtime(os.path.join(tempfile.gettempdir(), p)) > os.path.getmtime(fmu_dir)]
+    assert os.path.basename(info["scratch"]).startswith("hfv-campaign-")
+    assert not os.path.exists(info["scratch"]), "the campaign's extract folders were left behind"
 
 
 # ---- output and CLI ----------------------------------------------------------------------------
