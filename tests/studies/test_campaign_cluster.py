@@ -133,6 +133,20 @@ def _cli(argv, **kw):
                           env={**os.environ, "PYTHONPATH": str(ROOT)}, **kw)
 
 
+def _popen_campaign(*argv):
+    """The campaign command started in a subprocess (this project on its path), output piped."""
+    return subprocess.Popen(_campaign(*argv), cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "PYTHONPATH": str(ROOT)})
+
+
+def _wait_for_rows(p, csv, n, timeout=180):
+    """Wait until ``csv`` holds a header and ``n`` rows; the campaign ``p`` must still be running."""
+    t0 = time.monotonic()
+    while not (csv.is_file() and len(csv.read_text().splitlines()) >= n + 1):
+        assert p.poll() is None and time.monotonic() - t0 < timeout, p.communicate()
+        time.sleep(0.05)
+
+
 def _serial_csv(fmu_dir, tmp_path, *argv):
     out = tmp_path / "serial"
     assert main(["campaign", "--fmus", str(fmu_dir), "--stop", STOP, "--no-plot", "--serial", "--quiet",
@@ -211,14 +225,10 @@ def test_all_workers_lost_then_resume_gives_the_uninterrupted_rows(cluster, fmu_
     out = tmp_path / "d"
     csv = out / "campaign.csv"
     w = cluster.worker("w1")
-    p = subprocess.Popen(_campaign("--fmus", str(fmu_dir), "--scheduler", cluster.address, "--out", str(out),
-                                   "--worker-timeout", "2", *argv), cwd=ROOT, stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    p = _popen_campaign("--fmus", str(fmu_dir), "--scheduler", cluster.address, "--out", str(out),
+                        "--worker-timeout", "2", *argv)
     try:
-        t0 = time.monotonic()
-        while not (csv.is_file() and len(csv.read_text().splitlines()) >= 3):  # header and two rows
-            assert p.poll() is None and time.monotonic() - t0 < 180, p.communicate()
-            time.sleep(0.05)
+        _wait_for_rows(p, csv, 2)
         w.send_signal(signal.SIGKILL)  # the only worker dies mid-campaign
         _, err = p.communicate(timeout=120)
     finally:
@@ -235,9 +245,7 @@ def test_all_workers_lost_then_resume_gives_the_uninterrupted_rows(cluster, fmu_
     serial = _serial_csv(fmu_dir, tmp_path, *argv)
     assert kept[1:] == [ln for ln in serial.splitlines()[1:] if ln in kept]  # rows done: the serial ones
     # resume with no worker connected yet: it waits, a worker that joins is used
-    p = subprocess.Popen(_campaign("--fmus", str(fmu_dir), "--scheduler", cluster.address, "--out", str(out),
-                                   "--resume", *argv), cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                         text=True, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    p = _popen_campaign("--fmus", str(fmu_dir), "--scheduler", cluster.address, "--out", str(out), "--resume", *argv)
     try:
         head = []
         while not (head and "no Dask worker connected" in head[-1]):
@@ -263,14 +271,10 @@ def test_the_only_worker_dies_and_a_new_one_joins_mid_campaign(cluster, fmu_dir,
     out = tmp_path / "j"
     csv = out / "campaign.csv"
     w = cluster.worker("w1")
-    p = subprocess.Popen(_campaign("--fmus", str(fmu_dir), "--scheduler", cluster.address, "--out", str(out),
-                                   "--worker-timeout", "60", *argv), cwd=ROOT, stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    p = _popen_campaign("--fmus", str(fmu_dir), "--scheduler", cluster.address, "--out", str(out),
+                        "--worker-timeout", "60", *argv)
     try:
-        t0 = time.monotonic()
-        while not (csv.is_file() and len(csv.read_text().splitlines()) >= 3):  # header and two rows
-            assert p.poll() is None and time.monotonic() - t0 < 180, p.communicate()
-            time.sleep(0.05)
+        _wait_for_rows(p, csv, 2)
         w.send_signal(signal.SIGKILL)
         cluster.worker("w2")
         _, err = p.communicate(timeout=180)
