@@ -63,7 +63,7 @@ LONG = [Case("gamma0 = -0.05", -0.05, stop=90.0, kind="long"), Case("gamma0 = -0
 DESIGNS = {"indirect": 1, "direct": 2}
 VARIANTS = ("paper", "practical")
 #: the bands and caps moved by +-20 % in the robustness runs
-MOVED = ("bl_tau", "gamma_d_max", "x2c_band", "x3c_max", "alpha_max")
+MOVED = ("bl_tau", "bl_tau1", "gamma_d_max", "x2c_band", "x3c_max", "alpha_max")
 
 
 def run_one(case: Case, design: str, variant: str, step: float = 0.01, fmu_dir=None,

@@ -79,10 +79,14 @@ PARAMETERS = {
                 "practical set of the design (the options below, and ind_k1 or dir_k3, then take the values of "
                 "gndsc.PRACTICAL)", Bound(0, 1)),
     "bl_tau": ("s", "boundary layer of the robust terms: linear gain 1/bl_tau inside it (0: off)", NONNEGATIVE),
+    "bl_tau1": ("s", "boundary layer of the step-1 robust term alone: linear gain 1/bl_tau1 (0: bl_tau)",
+                NONNEGATIVE),
     "gamma_d_max": ("rad", "smooth cap of gamma_d, integral of (7) held beyond it (0: off)", NONNEGATIVE),
     "x2c_band_lo": ("rad", "band of x2c - gamma, lower end (off when not below x2c_band_hi)", None),
     "x2c_band_hi": ("rad", "band of x2c - gamma, upper end", None),
     "x3c_max": ("rad/s", "cap of the magnitude of x3c (0: off)", NONNEGATIVE),
+    "int_hold": (None, "the integral of (7) also holds while the x2c band, the x3c cap or the alpha "
+                 "protection changes its command", None),
     "de_limits": (None, "clip delta_e to [de_min, de_max]; integral, NN weights, Wg and vartheta held "
                   "while clipped (anti-windup)", None),
     "alpha_max": ("rad", "alpha protection: x3c <= k_alpha (alpha_max - alpha) (0: off)", NONNEGATIVE),

@@ -102,10 +102,12 @@ class GndscParams:
     # ---- beyond the paper: options for a real actuator, every one off by default ----
     variant: int = 0                # 0: the paper's laws; 1: the practical set (PRACTICAL)
     bl_tau: float = 0.0             # s: boundary layer of the robust terms (0: off, the paper's tanh)
+    bl_tau1: float = 0.0            # s: boundary layer of the step-1 robust term alone (0: bl_tau)
     gamma_d_max: float = 0.0        # rad: smooth cap of gamma_d (0: off)
     x2c_band_lo: float = 0.0        # rad: band of x2c - x1 (a commanded alpha), used when lo < hi
     x2c_band_hi: float = 0.0        # rad
     x3c_max: float = 0.0            # rad/s: cap of |x3c| (0: off)
+    int_hold: bool = False          # the integral of (7) also holds while the x2c band or an x3c limit acts
     de_limits: bool = False         # clip delta_e to [de_min, de_max] with anti-windup
     alpha_max: float = 0.0          # rad: alpha protection, x3c <= k_alpha (alpha_max - alpha) (0: off)
     k_alpha: float = 1.0            # 1/s: gain of the alpha protection
@@ -129,7 +131,7 @@ class GndscParams:
             out.append(f"parameter variant = {self.variant}: expected 0 (paper) or 1 (practical)")
         if not self.k_alpha > 0.0:
             out.append(f"parameter k_alpha = {self.k_alpha}: expected > 0")
-        for n in ("bl_tau", "gamma_d_max", "x3c_max", "alpha_max"):
+        for n in ("bl_tau", "bl_tau1", "gamma_d_max", "x3c_max", "alpha_max"):
             if getattr(self, n) < 0.0:
                 out.append(f"parameter {n} = {getattr(self, n)}: expected >= 0 (0: off)")
         if self.x2c_band_lo > self.x2c_band_hi:
@@ -151,18 +153,23 @@ class GndscParams:
 #: The practical set (``variant = 1``) per design; beyond the paper, see README "Practical variant".
 PRACTICAL = {
     # ind_k1 2 -> 1.25: x2c has a gain k1/g1 of about 15 rad per rad of flight-path error, which
-    # turns the x2c band into a relay
-    # alpha protection at 0.09 rad (below the 0.119 rad full elevator trims at Phi = 1); with it the
-    # x2c band can be wide (a band edge near the trim alpha alone made the results flip)
-    INDIRECT: dict(bl_tau=0.5, gamma_d_max=0.015, x2c_band_lo=0.0, x2c_band_hi=0.096, x3c_max=0.12,
-                   de_limits=True, ind_k1=1.25, alpha_max=0.09, k_alpha=3.0),
+    # turns the x2c band into a relay; the step-1 robust term gets its own wide layer (bl_tau1 = 1 s,
+    # linear gain 1 /s) while step 3 gets a stiff one (bl_tau = 0.05 s, gain 20 /s): outside the
+    # windows (NN off) the pitch-rate loop must hold the unstable airframe without a trim term, and
+    # a soft step-3 layer let q lag x3c by 0.04-0.07 rad/s, so alpha ran past the protection
+    # alpha protection at 0.10 rad and the band top at 0.11 rad both sit below the 0.119 rad that full
+    # elevator trims at Phi = 1, so that either one moved by +20 % is still caught by the other;
+    # int_hold: the integral of (7) holds while the band or a cap acts (else it winds up in the
+    # pull-out and the altitude overshoots)
+    INDIRECT: dict(bl_tau=0.05, bl_tau1=1.0, gamma_d_max=0.02, x2c_band_lo=0.0, x2c_band_hi=0.11,
+                   x3c_max=0.12, de_limits=True, ind_k1=1.25, alpha_max=0.10, k_alpha=1.0, int_hold=True),
     # the direct design's x2c carries no trim alpha (x2 settles about 0.05 rad above x2d): band
     # offset; dir_k3 5 -> 20: outside the windows its delta_e has no trim term (NN off, vartheta3
     # near 0), so the pitch-rate loop must hold the unstable airframe by its own gain
-    # alpha protection (0.10 rad, below the 0.119 rad full elevator trims at Phi = 1): the band on
+    # alpha protection (0.09 rad, 2 /s, below the 0.119 rad full elevator trims at Phi = 1): the band on
     # x2c does not bound alpha in the direct design (x2t does not settle at 0)
-    DIRECT: dict(bl_tau=0.1, gamma_d_max=0.015, x2c_band_lo=-0.06, x2c_band_hi=0.055, x3c_max=0.1,
-                 de_limits=True, dir_k3=20.0, alpha_max=0.10, k_alpha=1.0),
+    DIRECT: dict(bl_tau=0.1, gamma_d_max=0.022, x2c_band_lo=-0.07, x2c_band_hi=0.065, x3c_max=0.1,
+                 de_limits=True, dir_k3=20.0, alpha_max=0.09, k_alpha=2.0, int_hold=True),
 }
 
 
@@ -225,8 +232,9 @@ class Gndsc:
         params = params.resolved()  # variant 1: the practical set in effect (variant 0: unchanged)
         self.p = self.opt = params
         o = self.opt
-        self.practical = bool(o.bl_tau > 0.0 or o.gamma_d_max > 0.0 or o.x2c_band_lo < o.x2c_band_hi
-                              or o.x3c_max > 0.0 or o.de_limits or o.alpha_max > 0.0)
+        self.practical = bool(o.bl_tau > 0.0 or o.bl_tau1 > 0.0 or o.gamma_d_max > 0.0
+                              or o.x2c_band_lo < o.x2c_band_hi or o.x3c_max > 0.0 or o.de_limits
+                              or o.alpha_max > 0.0)
         self.plant = plant or PlantParams()
         self.B = switch or (lambda x: smooth_switch(x, params.r_i1, params.r_i2, params.spread, params.b_order))
         pp = self.plant
@@ -422,7 +430,8 @@ class Gndsc:
         * boundary layer (robust terms): ``tanh(x~ f_U / w)`` becomes ``tanh(x~ / (f_U bl_tau))`` when
           that is wider, i.e. ``w_eff = max(w, f_U^2 bl_tau)``: inside the layer the robust term is a
           linear gain ``1/bl_tau`` instead of a near-sign function (sliding-mode boundary layer,
-          Slotine & Li, Applied Nonlinear Control, 1991, ch. 7);
+          Slotine & Li, Applied Nonlinear Control, 1991, ch. 7); ``bl_tau1 > 0`` gives the step-1 term
+          its own layer (the flight-path loop wide, the pitch-rate loop stiff);
         * ``gamma_d = gamma_max tanh(gamma_d,raw / gamma_max)`` and its derivative by the chain rule;
           the integral of (7) holds while ``|gamma_d,raw| > gamma_max`` (conditional integration);
         * alpha protection ``x3c <= k_alpha (alpha_max - alpha)``: the pitch-rate command cannot raise
@@ -431,6 +440,8 @@ class Gndsc:
         * ``x2c`` clipped to ``x1 + [x2c_band_lo, x2c_band_hi]`` and ``|x3c| <= x3c_max``: saturated
           virtual controls ahead of the DSC filters (command filtering: Farrell, Polycarpou, Sharma,
           Dong, IEEE TAC 54(6), 2009; saturated DSC: Swaroop, Hedrick, Yip, Gerdes, IEEE TAC 45(10), 2000);
+          with ``int_hold`` the integral of (7) holds while one of them changes its command
+          (conditional integration over the whole cascade, Astrom & Hagglund 2006, ch. 3);
         * ``delta_e`` clipped to ``[de_min, de_max]``; while it is clipped the integral of (7), the NN
           weights and the ``Wg`` / ``vartheta`` estimates hold (anti-windup by conditional
           integration / stopped adaptation: Astrom & Hagglund, Advanced PID Control, 2006, ch. 3;
@@ -469,27 +480,38 @@ class Gndsc:
         f3U = c["margin"] * (c["abs_zT"] * tb + m0) / c["Iyy"]
         B = self.B if p.switching else None
         tanh = math.tanh
-        tau = o.bl_tau
+        tau3 = o.bl_tau
+        tau1 = o.bl_tau1 if o.bl_tau1 > 0.0 else tau3
         band = o.x2c_band_lo < o.x2c_band_hi
 
-        def w_eff(w, f):  # BEYOND THE PAPER: boundary layer of the robust terms
+        def w_eff(w, f, tau):  # BEYOND THE PAPER: boundary layer of the robust terms
             return max(w, f * f * tau) if tau > 0.0 else w
 
+        held = []  # a band or cap that changed its command (int_hold: the integral of (7) holds)
+
         def x2c_sat(x2c):  # BEYOND THE PAPER: band of the virtual control x2c
-            return min(max(x2c, x1 + o.x2c_band_lo), x1 + o.x2c_band_hi) if band else x2c
+            if not band:
+                return x2c
+            out = min(max(x2c, x1 + o.x2c_band_lo), x1 + o.x2c_band_hi)
+            if out != x2c:
+                held.append(2)
+            return out
 
         def x3c_sat(x3c):  # BEYOND THE PAPER: cap of the virtual control x3c, alpha protection
+            raw = x3c
             if o.x3c_max > 0.0:
                 x3c = min(max(x3c, -o.x3c_max), o.x3c_max)
             if o.alpha_max > 0.0:
                 x3c = min(x3c, o.k_alpha * (o.alpha_max - alpha))
+            if x3c != raw:
+                held.append(3)
             return x3c
 
         if p.design == INDIRECT:
             m1 = 1.0 * B(xb1) if B else 1.0
             th1 = self.nn1([xb1])
             u1N = float(w1 @ th1)
-            u1r = f1U * tanh(x1t * f1U / w_eff(p.w1, f1U))
+            u1r = f1U * tanh(x1t * f1U / w_eff(p.w1, f1U, tau1))
             theta_g1 = qS / V
             g1_hat = Wg1 * theta_g1
             x2c = x2c_sat((-k1 * x1t + gammadot_d - m1 * u1N - (1.0 - m1) * u1r) / g1_hat)
@@ -503,7 +525,7 @@ class Gndsc:
             m3 = 1.0 * B(xb1) * B(xb2) * B(xb3) if B else 1.0
             th3 = self.nn3([xb1, xb2, xb3])
             u3N = float(w3 @ th3)
-            u3r = f3U * tanh(x3t * f3U / w_eff(p.w3, f3U))
+            u3r = f3U * tanh(x3t * f3U / w_eff(p.w3, f3U, tau3))
             theta_g3 = qS
             g3_hat = Wg3 * theta_g3
             u = (-k3 * x3t + xdot3d - m3 * u3N - (1.0 - m3) * u3r) / g3_hat
@@ -517,7 +539,7 @@ class Gndsc:
             u1N = float(w1 @ th1)
             H1 = f1U + abs(gammadot_d)
             chi1 = H1 * x1t
-            t1 = tanh(chi1 / w_eff(p.w1, H1))
+            t1 = tanh(chi1 / w_eff(p.w1, H1, tau1))
             u1r = th1_hat * H1 * t1
             x2c = x2c_sat(-k1 * x1t - m1 * u1N - (1.0 - m1) * u1r)
             dw1 = p.dir_Gamma * (th1 * (m1 * x1t) - p.dir_delta_f * w1)
@@ -533,7 +555,7 @@ class Gndsc:
             u3N = float(w3 @ th3)
             H3 = f3U + abs(xdot3d)
             chi3 = H3 * x3t
-            t3 = tanh(chi3 / w_eff(p.w3, H3))
+            t3 = tanh(chi3 / w_eff(p.w3, H3, tau3))
             u3r = th3_hat * H3 * t3
             u = k3 * x3t + x2t - m3 * u3N + (1.0 - m3) * u3r
             dw3 = -p.dir_Gamma * (th3 * (m3 * x3t) + p.dir_delta_f * w3)
@@ -544,6 +566,8 @@ class Gndsc:
         if o.de_limits:  # BEYOND THE PAPER: actuator limits inside the controller, with anti-windup
             freeze_adapt = not (o.de_min <= u <= o.de_max)
             u = min(max(u, o.de_min), o.de_max)
+        if o.int_hold and held:  # BEYOND THE PAPER: the integral of (7) holds while a command is limited
+            freeze_int = True
         return Evaluation(u, h_r, e_h, gamma_d, gammadot_d, x1t, x2c, x2t, x3c, x3t, xdot2d, xdot3d,
                           m1, m3, u1N, u3N, u1r, u3r, dw1, dw3, dWg1, dWg3, dth1, dth3,
                           freeze_int or freeze_adapt, freeze_adapt)
