@@ -118,6 +118,39 @@ def run_one(case: Case, design: str, variant: str, step: float = 0.01, fmu_dir=N
     return out
 
 
+def run_inprocess(case: Case, design: str, options: Dict[str, object], step: float = 0.01) -> Dict[str, object]:
+    """The practical run of :func:`run_one` on the in-process maths (:mod:`cosim.studies.inprocess`,
+    no FMI; the master reproduces it to rounding): variant 0 with ``options`` set, PID limited to
+    Phi <= 1.0 with anti-windup. The plant's actuator limits are not needed there: the options clip
+    delta_e to +-0.5236 rad inside the controller and the PID keeps Phi in [0, 1.0]. For fast searches
+    and the cheap +-20 % test; the row has the keys of :func:`run_one` that the targets use."""
+    from cosim.studies.global_claim import reentry_time
+    from cosim.studies.inprocess import simulate, with_params
+    from fmus.velocity_pid.pid import PidGains
+
+    g = with_params(design=DESIGNS[design], **options)
+    x0 = (7850.0, case_h0(), case.theta0 - case.gamma0, case.gamma0, case.q0)
+    o = simulate(H=step, stop=case.stop, gndsc=g, x0=x0, pid=PidGains(limits=True, Phi_max=1.0))
+    t = o["time"]
+    n = len(t)
+    completed = n > 0 and abs(t[-1] - case.stop) < 0.5 * step
+    peak_alpha = float(np.max(np.abs(o["alpha"]))) if n else math.nan
+    bounded = bool(completed and all(np.all(np.isfinite(v)) for v in o.values()) and peak_alpha < TUMBLE)
+    t_re = reentry_time(t, o["gamma"], o["theta"], o["q"]) if bounded else math.inf
+    de = o["delta_e"] if n else np.zeros(1)
+    e_h = float(o["h"][-1] - o["h_r"][-1]) if n else math.nan
+    e_V = float(o["V_r"][-1] - o["V"][-1]) if n else math.nan
+    peak_de = float(np.max(np.abs(de)))
+    if case.kind == "nominal":
+        target = bool(bounded and peak_de <= DE_MAX + 1e-12 and abs(e_h) <= EH_NOMINAL and abs(e_V) <= EV_NOMINAL)
+    elif case.kind == "long":
+        target = bool(bounded and abs(e_h) <= EH_RECOVERY)
+    else:
+        target = bool(bounded and math.isfinite(t_re) and abs(e_h) <= EH_RECOVERY)
+    return dict(case=case.name, design=design, bounded=bounded, target=target, t_re=t_re, e_h=e_h, e_V=e_V,
+                peak_de_deg=peak_de / DEG, tv_de=float(np.sum(np.abs(np.diff(de)))), peak_alpha_deg=peak_alpha / DEG)
+
+
 def case_h0() -> float:
     return 86000.0
 
@@ -294,6 +327,34 @@ def robustness_table(rows) -> List[str]:
     return out + [""]
 
 
+def tv_table(rows) -> List[str]:
+    """Total variation of delta_e on the nominal case, each run beside the paper's direct design."""
+    nom = {(r["design"], r["variant"]): r for r in rows if r["case"] == NOMINAL.name}
+    ref = nom.get(("direct", "paper"))
+    if ref is None or not ref["bounded"]:
+        return []
+    out = ["| nominal, H = 10 ms | TV of delta_e [rad] | / paper's direct design (aim <= 3) |", "|---|---|---|"]
+    for (d, v), r in nom.items():
+        tv = f"{r['tv_de']:.3g}" if r["bounded"] else "(tumbles)"
+        ratio = f"{r['tv_de'] / ref['tv_de']:.2f}" if r["bounded"] else "-"
+        out.append(f"| {d}, {v} | {tv} | {ratio} |")
+    return out + [""]
+
+
+def robustness_summary(rr) -> List[str]:
+    """One line per design: moved runs whose target holds, out of all, and which ones miss."""
+    out = []
+    for d in DESIGNS:
+        rs = [r for r in rr if r["design"] == d]
+        if not rs:
+            continue
+        bad = [f"{r['moved']} x {r['factor']:g}: {r['case']} ({'e_h ' + format_cell(r['e_h'], 1) + ' ft' if r['bounded'] else 'not bounded'})"
+               for r in rs if not r["target"]]
+        out.append(f"* {d}: {len(rs) - len(bad)} of {len(rs)} moved runs meet their target"
+                   + (" (misses: " + "; ".join(bad) + ")" if bad else "") + ".")
+    return out + [""]
+
+
 def figure(out_dir: Path, design: str, case: Case = NOMINAL, fmu_dir=None) -> Path:
     """Elevator and altitude of both variants on one plot (limits on)."""
     import matplotlib
@@ -388,6 +449,9 @@ def main(argv=None) -> int:
                 r["moved"], r["factor"] = m, f
             all_rows += r20 + rr
     md += table(rows, "H = 10 ms")
+    tv = tv_table(rows)
+    if tv:
+        md += ["#### Elevator activity (total variation of delta_e, sum |delta_e(k+1) - delta_e(k)|)", ""] + tv
     if r20:
         md += table(r20, "H = 20 ms (practical variant only; margin)")
     if rr:
@@ -395,6 +459,7 @@ def main(argv=None) -> int:
                "`x2c_band`: both ends of the band times the factor. Each cell: the case's target met, "
                "missed (bounded) or not bounded.", ""]
         md += robustness_table(rr)
+        md += robustness_summary(rr)
     if a.from_csv:
         (out / "practical_study.md").write_text("\n".join(md) + "\n", encoding="utf-8")
         print("\n".join(md))

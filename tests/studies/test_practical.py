@@ -164,13 +164,8 @@ def test_nominal_30s_against_paper(design, fmu_dir):
         assert prac["tv_de"] <= 3.0 * paper["tv_de"]
 
 
-_MISS = pytest.mark.xfail(strict=True, reason="measured: the indirect practical set re-enters the windows and "
-                          "stays bounded but ends gamma0 = -0.04 at |e_h(60 s)| = 5.9 ft (target 5 ft); see "
-                          "docs/results.md, 'Paper laws vs practical variant'")
-
-
 @pytest.mark.slow
-@pytest.mark.parametrize("design,which", [pytest.param("indirect", 1, marks=_MISS), ("direct", 1),
+@pytest.mark.parametrize("design,which", [("indirect", 1), ("direct", 1),
                                           ("indirect", 2), ("direct", 2)])  # 1: gamma0 = -0.04; 2: with q0 = -0.3
 def test_recovery_against_paper(design, which, fmu_dir):
     from cosim.studies.practical_study import RECOVERY
@@ -181,13 +176,56 @@ def test_recovery_against_paper(design, which, fmu_dir):
     assert abs(prac["e_h"]) <= 5.0
 
 
-@pytest.mark.slow
-def test_indirect_gamma0_minus_004_bounded_and_back_in_the_windows(fmu_dir):
-    """The part of the gamma0 = -0.04 target the indirect set does meet (the final error misses)."""
-    from cosim.studies.practical_study import RECOVERY, run_one
+# ---- not fragile: each band and cap of the set moved by -20 % / +20 % (in-process maths) --------
+def _moved(design):
+    from cosim.studies.practical_study import MOVED, PRACTICAL_OPTIONS
 
-    prac = run_one(RECOVERY[1], "indirect", "practical", fmu_dir=fmu_dir)["row"]
-    assert prac["bounded"] and math.isfinite(prac["t_re"]) and abs(prac["e_h"]) <= 10.0
+    return [(m, f) for m in MOVED if m == "x2c_band" or PRACTICAL_OPTIONS(design).get(m) for f in (0.8, 1.2)]
+
+
+#: the moved sets that miss on the combined case (docs/results.md, 'Paper laws vs practical variant')
+_FRAGILE = {("indirect", "x2c_band", 0.8): "measured: bounded, windows re-entered, |e_h(60 s)| = 7.5 ft > 5 ft "
+            "(band top 0.088 rad: the pull-out from the dive is slower)"}
+
+
+def _moved_params():
+    out = []
+    for d in ("indirect", "direct"):
+        for m, f in [("none", 1.0)] + _moved(d):
+            why = _FRAGILE.get((d, m, f))
+            marks = [pytest.mark.xfail(strict=True, reason=why)] if why else []
+            out.append(pytest.param(d, m, f, marks=marks, id=f"{d}-{m}-{f:g}"))
+    return out
+
+
+def test_every_band_and_cap_is_moved():
+    for d in ("indirect", "direct"):
+        assert {m for m, _ in _moved(d)} >= {"bl_tau", "gamma_d_max", "x2c_band", "x3c_max", "alpha_max"}
+
+
+@pytest.mark.parametrize("design,moved,factor", _moved_params())
+def test_combined_case_with_each_band_and_cap_moved_20_percent(design, moved, factor):
+    """Issue 15, 'not fragile', on the combined case (gamma0 = -0.03, q0 = -0.3, 60 s): bounded,
+    windows re-entered, |e_h(60 s)| <= 5 ft, |delta_e| <= 30 deg, with one band or cap of the design's
+    set moved by -20 % or +20 % ("none": the set as it is)."""
+    from cosim.studies.practical_study import DE_MAX as LIM, PRACTICAL_OPTIONS, RECOVERY, moved_options, run_inprocess
+
+    o = PRACTICAL_OPTIONS(design) if moved == "none" else moved_options(design, moved, factor)
+    r = run_inprocess(RECOVERY[2], design, o)
+    assert r["bounded"] and math.isfinite(r["t_re"]), r
+    assert r["peak_de_deg"] <= math.degrees(LIM) + 1e-9, r
+    assert abs(r["e_h"]) <= 5.0, r
+
+
+def test_inprocess_path_equals_the_fmus(fmu_dir):
+    """The in-process rows used for the +-20 % check are the FMU rows (same maths, same order)."""
+    from cosim.studies.practical_study import NOMINAL, PRACTICAL_OPTIONS, run_inprocess, run_one
+
+    case = dataclasses.replace(NOMINAL, stop=5.0)
+    a = run_inprocess(case, "indirect", PRACTICAL_OPTIONS("indirect"))
+    b = run_one(case, "indirect", "practical", fmu_dir=fmu_dir)["row"]
+    for k in ("e_h", "e_V", "tv_de", "peak_de_deg"):
+        assert a[k] == pytest.approx(b[k], rel=1e-9, abs=1e-9), k
 
 
 def test_campaign_practical_flag(tmp_path, fmu_dir):
