@@ -64,6 +64,9 @@ DESIGNS = {"indirect": 1, "direct": 2}
 VARIANTS = ("paper", "practical")
 #: the bands and caps moved by +-20 % in the robustness runs
 MOVED = ("bl_tau", "bl_tau1", "gamma_d_max", "x2c_band", "x3c_max", "alpha_max")
+#: alpha ceiling scan: alpha_max [rad] with the x2c band top opened (0.3 rad), on the recovery cases it binds
+ALPHA_SCAN = tuple(round(0.07 + 0.005 * i, 3) for i in range(12))
+SCAN_CASES = (RECOVERY[0], RECOVERY[1], RECOVERY[2], LONG[1])
 
 
 def run_one(case: Case, design: str, variant: str, step: float = 0.01, fmu_dir=None,
@@ -341,6 +344,32 @@ def tv_table(rows) -> List[str]:
     return out + [""]
 
 
+def scan_options(design: str, alpha_max: float) -> Dict[str, object]:
+    """The practical set with the alpha protection at ``alpha_max`` and the x2c band top opened."""
+    return {**PRACTICAL_OPTIONS(design), "alpha_max": alpha_max, "x2c_band_hi": 0.3}
+
+
+def scan_table(rs) -> List[str]:
+    """The alpha-ceiling scan: per design and protection level, each case's final e_h and peak alpha."""
+    out = ["| design | alpha_max [rad] | " + " | ".join(c.name for c in SCAN_CASES) + " |",
+           "|---|---|" + "---|" * len(SCAN_CASES)]
+    for d in DESIGNS:
+        for a in ALPHA_SCAN:
+            cells = []
+            for c in SCAN_CASES:
+                r = next((r for r in rs if (r["design"], r["scan"], r["case"]) == (d, a, c.name)), None)
+                if r is None:
+                    cells.append("")
+                elif not r["bounded"]:
+                    cells.append("**tumbles**")
+                else:
+                    cells.append(f"{'meets' if r['target'] else '**misses**'}: e_h {format_cell(r['e_h'], 1)} ft, "
+                                 f"peak alpha {r['peak_alpha_deg'] * DEG:.3f} rad")
+            if any(cells):
+                out.append(f"| {d} | {a:.3f} | " + " | ".join(cells) + " |")
+    return out + [""]
+
+
 def robustness_summary(rr) -> List[str]:
     """One line per design: moved runs whose target holds, out of all, and which ones miss."""
     out = []
@@ -427,11 +456,13 @@ def main(argv=None) -> int:
         rows = [r for r in all_rows if r["step"] == 0.01 and not r.get("moved")]
         r20 = [r for r in all_rows if r["step"] == 0.02]
         rr = [r for r in all_rows if r.get("moved")]
+        rows = [r for r in rows if r.get("scan", "") == ""]
+        rs = [r for r in all_rows if r.get("scan", "") != ""]
     else:
         cases10 = [NOMINAL] + RECOVERY + ([] if a.quick else LONG)
         todo = [(c, d, v, 0.01, a.fmus, None) for c in cases10 for d in DESIGNS for v in VARIANTS]
         rows = run_jobs(todo, a.jobs)
-        all_rows, r20, rr = list(rows), [], []
+        all_rows, r20, rr, rs = list(rows), [], [], []
         if not a.quick:
             todo = [(c, d, "practical", 0.02, a.fmus, None) for c in [NOMINAL] + RECOVERY for d in DESIGNS]
             r20 = run_jobs(todo, a.jobs)
@@ -447,7 +478,12 @@ def main(argv=None) -> int:
             rr = run_jobs(todo, a.jobs)
             for r, (m, f) in zip(rr, tags):
                 r["moved"], r["factor"] = m, f
-            all_rows += r20 + rr
+            todo = [(c, d, "practical", 0.01, a.fmus, scan_options(d, x)) for d in DESIGNS for x in ALPHA_SCAN
+                    for c in SCAN_CASES]
+            rs = run_jobs(todo, a.jobs)
+            for r, (_, d, _, _, _, o) in zip(rs, todo):
+                r["scan"] = o["alpha_max"]
+            all_rows += r20 + rr + rs
     md += table(rows, "H = 10 ms")
     tv = tv_table(rows)
     if tv:
@@ -460,6 +496,12 @@ def main(argv=None) -> int:
                "missed (bounded) or not bounded.", ""]
         md += robustness_table(rr)
         md += robustness_summary(rr)
+    if rs:
+        md += ["#### The alpha ceiling: protection level alpha_max scanned, x2c band top opened to 0.3 rad (H = 10 ms)", "",
+               "Each cell: the case's target (bounded, windows re-entered, |e_h(T)| <= 5 ft) and the peak alpha. "
+               "Below the window the pull-out is too slow for the final-error target; above it alpha passes the "
+               "largest alpha full nose-down elevator trims (0.119 rad at Phi = 1.0) and the vehicle tumbles.", ""]
+        md += scan_table(rs)
     if a.from_csv:
         (out / "practical_study.md").write_text("\n".join(md) + "\n", encoding="utf-8")
         print("\n".join(md))
