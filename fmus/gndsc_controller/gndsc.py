@@ -160,8 +160,9 @@ PRACTICAL = {
     # alpha protection at 0.10 rad and the band top at 0.11 rad both sit below the 0.119 rad that full
     # elevator trims at Phi = 1, so that either one moved by +20 % is still caught by the other;
     # int_hold: the integral of (7) holds while the band or a cap acts (else it winds up in the
-    # pull-out and the altitude overshoots)
-    INDIRECT: dict(bl_tau=0.05, bl_tau1=1.0, gamma_d_max=0.02, x2c_band_lo=0.0, x2c_band_hi=0.11,
+    # pull-out and the altitude overshoots); band bottom -0.015 rad: with 0 (alpha command >= 0) a
+    # climbing start (gamma0 = +0.04) could not push over in time (e_h(60 s) = -88 ft)
+    INDIRECT: dict(bl_tau=0.05, bl_tau1=1.0, gamma_d_max=0.02, x2c_band_lo=-0.015, x2c_band_hi=0.11,
                    x3c_max=0.12, de_limits=True, ind_k1=1.25, alpha_max=0.10, k_alpha=1.0, int_hold=True),
     # the direct design's x2c carries no trim alpha (x2 settles about 0.05 rad above x2d): band
     # offset; dir_k3 5 -> 20: outside the windows its delta_e has no trim term (NN off, vartheta3

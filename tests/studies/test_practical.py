@@ -184,7 +184,7 @@ def _moved(design):
 
 
 #: the moved sets that miss on the combined case (docs/results.md, 'Paper laws vs practical variant')
-_FRAGILE = {("indirect", "x2c_band", 0.8): "measured: bounded, windows re-entered, |e_h(60 s)| = 7.5 ft > 5 ft "
+_FRAGILE = {("indirect", "x2c_band", 0.8): "measured: bounded, windows re-entered, |e_h(60 s)| = 10.2 ft > 5 ft "
             "(band top 0.088 rad: the pull-out from the dive is slower)"}
 
 
