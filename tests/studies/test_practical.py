@@ -241,3 +241,17 @@ def test_campaign_practical_flag(tmp_path, fmu_dir):
     (row,) = read_csv(tmp_path / "campaign.csv")
     assert float(row["gndsc.variant"]) == 1 and float(row["pid.Phi_max"]) == 1.0
     assert row["plant.limits"] in (True, "True", "true", 1, 1.0)
+
+
+def test_results_section_is_the_generated_study():
+    """docs/results.md carries docs/practical/practical_study.md (from its first table on) between the
+    practical_study markers, so the section cannot drift from the study's output."""
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    gen = (root / "docs/practical/practical_study.md").read_text(encoding="utf-8")
+    gen = gen[gen.index("#### "):].strip()
+    text = (root / "docs/results.md").read_text(encoding="utf-8")
+    a, b = "<!-- practical_study:begin -->\n", "<!-- practical_study:end -->"
+    assert a in text and b in text
+    assert text[text.index(a) + len(a):text.index(b)].strip() == gen
