@@ -11,6 +11,13 @@ Targets: nominal 100 s: |delta_e| <= 30 deg throughout, |e_h(T)| <= 0.1 ft,
 |e_V(T)| <= 0.5 ft/s; recovery (60 s): bounded, windows re-entered, |e_h(T)| <= 5 ft; gamma0 = -0.05,
 -0.08: bounded for 90 s, |e_h(90 s)| <= 5 ft.
 
+Beside the target table: the total variation of delta_e on the nominal case over the paper's direct
+design's (aim <= 3x); the robustness runs, every target case with one band or cap of the design's set
+(:data:`MOVED`) moved by -20 % and +20 % (:func:`moved_options`); and a scan of the alpha-protection
+level with the x2c band top opened (:data:`ALPHA_SCAN`), which shows the window of levels that meet the
+recovery targets. :func:`run_inprocess` is the same practical run on the in-process maths, for fast
+searches and the cheap +-20 % test.
+
 :func:`pitch_rate_bound` is the physical bound: the largest nose-up q0 from which the plant alone,
 with the elevator held at full nose-down from t = 0, brings q back below 0 before alpha leaves the
 trimmable range (any controller with 30 deg of elevator can do no better).
