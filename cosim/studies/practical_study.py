@@ -11,6 +11,13 @@ Targets: nominal 100 s: |delta_e| <= 30 deg throughout, |e_h(T)| <= 0.1 ft,
 |e_V(T)| <= 0.5 ft/s; recovery (60 s): bounded, windows re-entered, |e_h(T)| <= 5 ft; gamma0 = -0.05,
 -0.08: bounded for 90 s, |e_h(90 s)| <= 5 ft.
 
+Beside the target table: the total variation of delta_e on the nominal case over the paper's direct
+design's (aim <= 3x); the robustness runs, every target case with one band or cap of the design's set
+(:data:`MOVED`) moved by -20 % and +20 % (:func:`moved_options`); and a scan of the alpha-protection
+level with the x2c band top opened (:data:`ALPHA_SCAN`), which shows the window of levels that meet the
+recovery targets. :func:`run_inprocess` is the same practical run on the in-process maths, for fast
+searches and the cheap +-20 % test.
+
 :func:`pitch_rate_bound` is the physical bound: the largest nose-up q0 from which the plant alone,
 with the elevator held at full nose-down from t = 0, brings q back below 0 before alpha leaves the
 trimmable range (any controller with 30 deg of elevator can do no better).
@@ -63,7 +70,10 @@ LONG = [Case("gamma0 = -0.05", -0.05, stop=90.0, kind="long"), Case("gamma0 = -0
 DESIGNS = {"indirect": 1, "direct": 2}
 VARIANTS = ("paper", "practical")
 #: the bands and caps moved by +-20 % in the robustness runs
-MOVED = ("bl_tau", "gamma_d_max", "x2c_band", "x3c_max", "alpha_max")
+MOVED = ("bl_tau", "bl_tau1", "gamma_d_max", "x2c_band", "x3c_max", "alpha_max")
+#: alpha ceiling scan: alpha_max [rad] with the x2c band top opened (0.3 rad), on the recovery cases it binds
+ALPHA_SCAN = tuple(round(0.07 + 0.005 * i, 3) for i in range(12))
+SCAN_CASES = (RECOVERY[0], RECOVERY[1], RECOVERY[2], LONG[1])
 
 
 def run_one(case: Case, design: str, variant: str, step: float = 0.01, fmu_dir=None,
@@ -116,6 +126,39 @@ def run_one(case: Case, design: str, variant: str, step: float = 0.01, fmu_dir=N
     if keep_series:
         out["series"] = {"t": t, "delta_e": de, "h": cols["plant.h"], "h_r": cols["gndsc.h_r"]}
     return out
+
+
+def run_inprocess(case: Case, design: str, options: Dict[str, object], step: float = 0.01) -> Dict[str, object]:
+    """The practical run of :func:`run_one` on the in-process maths (:mod:`cosim.studies.inprocess`,
+    no FMI; the master reproduces it to rounding): variant 0 with ``options`` set, PID limited to
+    Phi <= 1.0 with anti-windup. The plant's actuator limits are not needed there: the options clip
+    delta_e to +-0.5236 rad inside the controller and the PID keeps Phi in [0, 1.0]. For fast searches
+    and the cheap +-20 % test; the row has the keys of :func:`run_one` that the targets use."""
+    from cosim.studies.global_claim import reentry_time
+    from cosim.studies.inprocess import simulate, with_params
+    from fmus.velocity_pid.pid import PidGains
+
+    g = with_params(design=DESIGNS[design], **options)
+    x0 = (7850.0, case_h0(), case.theta0 - case.gamma0, case.gamma0, case.q0)
+    o = simulate(H=step, stop=case.stop, gndsc=g, x0=x0, pid=PidGains(limits=True, Phi_max=1.0))
+    t = o["time"]
+    n = len(t)
+    completed = n > 0 and abs(t[-1] - case.stop) < 0.5 * step
+    peak_alpha = float(np.max(np.abs(o["alpha"]))) if n else math.nan
+    bounded = bool(completed and all(np.all(np.isfinite(v)) for v in o.values()) and peak_alpha < TUMBLE)
+    t_re = reentry_time(t, o["gamma"], o["theta"], o["q"]) if bounded else math.inf
+    de = o["delta_e"] if n else np.zeros(1)
+    e_h = float(o["h"][-1] - o["h_r"][-1]) if n else math.nan
+    e_V = float(o["V_r"][-1] - o["V"][-1]) if n else math.nan
+    peak_de = float(np.max(np.abs(de)))
+    if case.kind == "nominal":
+        target = bool(bounded and peak_de <= DE_MAX + 1e-12 and abs(e_h) <= EH_NOMINAL and abs(e_V) <= EV_NOMINAL)
+    elif case.kind == "long":
+        target = bool(bounded and abs(e_h) <= EH_RECOVERY)
+    else:
+        target = bool(bounded and math.isfinite(t_re) and abs(e_h) <= EH_RECOVERY)
+    return dict(case=case.name, design=design, bounded=bounded, target=target, t_re=t_re, e_h=e_h, e_V=e_V,
+                peak_de_deg=peak_de / DEG, tv_de=float(np.sum(np.abs(np.diff(de)))), peak_alpha_deg=peak_alpha / DEG)
 
 
 def case_h0() -> float:
@@ -294,6 +337,60 @@ def robustness_table(rows) -> List[str]:
     return out + [""]
 
 
+def tv_table(rows) -> List[str]:
+    """Total variation of delta_e on the nominal case, each run beside the paper's direct design."""
+    nom = {(r["design"], r["variant"]): r for r in rows if r["case"] == NOMINAL.name}
+    ref = nom.get(("direct", "paper"))
+    if ref is None or not ref["bounded"]:
+        return []
+    out = ["| nominal, H = 10 ms | TV of delta_e [rad] | / paper's direct design (aim <= 3) |", "|---|---|---|"]
+    for (d, v), r in nom.items():
+        tv = f"{r['tv_de']:.3g}" if r["bounded"] else "(tumbles)"
+        ratio = f"{r['tv_de'] / ref['tv_de']:.2f}" if r["bounded"] else "-"
+        out.append(f"| {d}, {v} | {tv} | {ratio} |")
+    return out + [""]
+
+
+def scan_options(design: str, alpha_max: float) -> Dict[str, object]:
+    """The practical set with the alpha protection at ``alpha_max`` and the x2c band top opened."""
+    return {**PRACTICAL_OPTIONS(design), "alpha_max": alpha_max, "x2c_band_hi": 0.3}
+
+
+def scan_table(rs) -> List[str]:
+    """The alpha-ceiling scan: per design and protection level, each case's final e_h and peak alpha."""
+    out = ["| design | alpha_max [rad] | " + " | ".join(c.name for c in SCAN_CASES) + " |",
+           "|---|---|" + "---|" * len(SCAN_CASES)]
+    for d in DESIGNS:
+        for a in ALPHA_SCAN:
+            cells = []
+            for c in SCAN_CASES:
+                r = next((r for r in rs if (r["design"], r["scan"], r["case"]) == (d, a, c.name)), None)
+                if r is None:
+                    cells.append("")
+                elif not r["bounded"]:
+                    cells.append("**tumbles**")
+                else:
+                    cells.append(f"{'meets' if r['target'] else '**misses**'}: e_h {format_cell(r['e_h'], 1)} ft, "
+                                 f"peak alpha {r['peak_alpha_deg'] * DEG:.3f} rad")
+            if any(cells):
+                out.append(f"| {d} | {a:.3f} | " + " | ".join(cells) + " |")
+    return out + [""]
+
+
+def robustness_summary(rr) -> List[str]:
+    """One line per design: moved runs whose target holds, out of all, and which ones miss."""
+    out = []
+    for d in DESIGNS:
+        rs = [r for r in rr if r["design"] == d]
+        if not rs:
+            continue
+        bad = [f"{r['moved']} x {r['factor']:g}: {r['case']} ({'e_h ' + format_cell(r['e_h'], 1) + ' ft' if r['bounded'] else 'not bounded'})"
+               for r in rs if not r["target"]]
+        out.append(f"* {d}: {len(rs) - len(bad)} of {len(rs)} moved runs meet their target"
+                   + (" (misses: " + "; ".join(bad) + ")" if bad else "") + ".")
+    return out + [""]
+
+
 def figure(out_dir: Path, design: str, case: Case = NOMINAL, fmu_dir=None) -> Path:
     """Elevator and altitude of both variants on one plot (limits on)."""
     import matplotlib
@@ -366,11 +463,13 @@ def main(argv=None) -> int:
         rows = [r for r in all_rows if r["step"] == 0.01 and not r.get("moved")]
         r20 = [r for r in all_rows if r["step"] == 0.02]
         rr = [r for r in all_rows if r.get("moved")]
+        rows = [r for r in rows if r.get("scan", "") == ""]
+        rs = [r for r in all_rows if r.get("scan", "") != ""]
     else:
         cases10 = [NOMINAL] + RECOVERY + ([] if a.quick else LONG)
         todo = [(c, d, v, 0.01, a.fmus, None) for c in cases10 for d in DESIGNS for v in VARIANTS]
         rows = run_jobs(todo, a.jobs)
-        all_rows, r20, rr = list(rows), [], []
+        all_rows, r20, rr, rs = list(rows), [], [], []
         if not a.quick:
             todo = [(c, d, "practical", 0.02, a.fmus, None) for c in [NOMINAL] + RECOVERY for d in DESIGNS]
             r20 = run_jobs(todo, a.jobs)
@@ -386,8 +485,16 @@ def main(argv=None) -> int:
             rr = run_jobs(todo, a.jobs)
             for r, (m, f) in zip(rr, tags):
                 r["moved"], r["factor"] = m, f
-            all_rows += r20 + rr
+            todo = [(c, d, "practical", 0.01, a.fmus, scan_options(d, x)) for d in DESIGNS for x in ALPHA_SCAN
+                    for c in SCAN_CASES]
+            rs = run_jobs(todo, a.jobs)
+            for r, (_, d, _, _, _, o) in zip(rs, todo):
+                r["scan"] = o["alpha_max"]
+            all_rows += r20 + rr + rs
     md += table(rows, "H = 10 ms")
+    tv = tv_table(rows)
+    if tv:
+        md += ["#### Elevator activity (total variation of delta_e, sum |delta_e(k+1) - delta_e(k)|)", ""] + tv
     if r20:
         md += table(r20, "H = 20 ms (practical variant only; margin)")
     if rr:
@@ -395,6 +502,13 @@ def main(argv=None) -> int:
                "`x2c_band`: both ends of the band times the factor. Each cell: the case's target met, "
                "missed (bounded) or not bounded.", ""]
         md += robustness_table(rr)
+        md += robustness_summary(rr)
+    if rs:
+        md += ["#### The alpha ceiling: protection level alpha_max scanned, x2c band top opened to 0.3 rad (H = 10 ms)", "",
+               "Each cell: the case's target (bounded, windows re-entered, |e_h(T)| <= 5 ft) and the peak alpha. "
+               "Below the window the pull-out is too slow for the final-error target; above it alpha passes the "
+               "largest alpha full nose-down elevator trims (0.119 rad at Phi = 1.0) and the vehicle tumbles.", ""]
+        md += scan_table(rs)
     if a.from_csv:
         (out / "practical_study.md").write_text("\n".join(md) + "\n", encoding="utf-8")
         print("\n".join(md))
