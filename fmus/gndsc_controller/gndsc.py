@@ -25,7 +25,7 @@ from typing import Callable, Optional, Tuple
 import numpy as np
 
 from ..common import prefilter
-from .rbf import RbfGrid
+from .rbf import RbfGrid, RbfStack
 from .switching import smooth_switch
 from ..hfv_plant.model import PlantParams
 
@@ -207,6 +207,8 @@ class Evaluation:
     # practical variant: True while a limit holds the integral of (7) or the adaptation laws
     freeze_int: bool = False
     freeze_adapt: bool = False
+    # [dw1, dw3] in one array (dw1, dw3 are views of it), or None: advance adds them apart
+    dw: Optional[np.ndarray] = field(default=None, repr=False)
 
 
 class Gndsc:
@@ -247,6 +249,7 @@ class Gndsc:
         self.Wg1_bounds = tuple(sorted((params.Wg_lo * self.Wg1_nom, params.Wg_hi * self.Wg1_nom)))
         self.Wg3_bounds = tuple(sorted((params.Wg_lo * self.Wg3_nom, params.Wg_hi * self.Wg3_nom)))
         self._constants()
+        self._stacked()
 
     def _constants(self):
         """Factors of :meth:`evaluate` that depend only on the parameters, each computed by the same
@@ -266,6 +269,35 @@ class Gndsc:
                                                         (p.xdot3d_lo, p.xdot3d_hi))),
         )
         self._hold = {}  # h -> (Ad, Bd, exp(-h/alpha2), exp(-h/alpha3)) of advance
+
+    def _stacked(self):
+        """What :meth:`evaluate` needs to treat both networks as one array: theta = [theta1, theta3]
+        from one RBF pass (the direct design's xbar_3d comes later), and per element the factors of
+        the adaptation laws, dw = g * (theta * coef + d * w). These are the laws' own products:
+        ``Gamma (theta (x~ m) - delta w)`` with d = -delta (a - b is a + (-b) exactly), and for the
+        direct step 3 ``-Gamma (theta (m x~) + delta w)``."""
+        p, n1 = self.p, self.nn1.size
+        if p.design == INDIRECT:
+            self._rbf = RbfStack([self.nn1, self.nn3], [[0], [0, 1, 2]], 3)
+            g = (p.ind_Gamma_f, p.ind_Gamma_f)
+            d = (-p.ind_delta_f, -p.ind_delta_f)
+        else:
+            self._rbf = RbfStack([self.nn1, self.nn3], [[0, 1], [0, 2, 3, 4]], 4)
+            g = (p.dir_Gamma, -p.dir_Gamma)
+            d = (-p.dir_delta_f, p.dir_delta_f)
+        n = self.size - self.W
+        self._dw_g = np.concatenate([np.full(n1, g[0]), np.full(n - n1, g[1])])
+        self._dw_d = np.concatenate([np.full(n1, d[0]), np.full(n - n1, d[1])])
+        self._dw_coef = np.empty(n)
+        self._dw_coef1, self._dw_coef3 = self._dw_coef[:n1], self._dw_coef[n1:]
+
+    def _dw(self, w: np.ndarray, theta: np.ndarray, coef1: float, coef3: float) -> np.ndarray:
+        self._dw_coef1.fill(coef1)
+        self._dw_coef3.fill(coef3)
+        dw = theta * self._dw_coef
+        dw += self._dw_d * w
+        dw *= self._dw_g
+        return dw
 
     # ---- pieces -------------------------------------------------------------------------------
     def qbar(self, V: float, h: float) -> float:
@@ -353,13 +385,13 @@ class Gndsc:
             # Step 1: (23)-(25), adaptation (28)-(29)
             B1 = B(xb1) if B else 1.0  # B(xb1) of m1 and m3, evaluated once
             m1 = 1.0 * B1 if B else 1.0
-            th1 = self.nn1([xb1])
+            theta = self._rbf.early((xb1, xb2, xb3))
+            th1, th3 = theta[:n1], theta[n1:]
             u1N = float(w1.dot(th1))
             u1r = f1U * tanh(x1t * f1U / p.w1)
             theta_g1 = qS / V
             g1_hat = Wg1 * theta_g1
             x2c = (-k1 * x1t + gammadot_d - m1 * u1N - (1.0 - m1) * u1r) / g1_hat
-            dw1 = p.ind_Gamma_f * (th1 * (x1t * m1) - p.ind_delta_f * w1)
             dWg1 = p.ind_gamma_g * (theta_g1 * x1t * x2c - p.ind_delta_g * Wg1)
             # Step 2: (31)
             xdot2d = (x2c - x2d) / p.alpha2
@@ -369,13 +401,13 @@ class Gndsc:
             xdot3d = (x3c - x3d) / p.alpha3
             x3t = x3 - x3d
             m3 = 1.0 * B1 * B(xb2) * B(xb3) if B else 1.0
-            th3 = self.nn3([xb1, xb2, xb3])
             u3N = float(w3.dot(th3))
             u3r = f3U * tanh(x3t * f3U / p.w3)
             theta_g3 = qS
             g3_hat = Wg3 * theta_g3
             u = (-k3 * x3t + xdot3d - m3 * u3N - (1.0 - m3) * u3r) / g3_hat
-            dw3 = p.ind_Gamma_f * (th3 * (x3t * m3) - p.ind_delta_f * w3)
+            # (28), (40): p.ind_Gamma_f * (th_i * (x_it * m_i) - p.ind_delta_f * w_i), both at once
+            dw = self._dw(s[self.W:], theta, x1t * m1, x3t * m3)
             dWg3 = p.ind_gamma_g * (theta_g3 * x3t * u - p.ind_delta_g * Wg3)
             dth1 = dth3 = 0.0
         else:
@@ -383,14 +415,14 @@ class Gndsc:
             xb1d = (2.0 * gammadot_d - w4s) / w4d
             B1 = B(xb1) if B else 1.0  # B(xb1) of m1 and m3, evaluated once
             m1 = 1.0 * B1 * B(xb1d) if B else 1.0
-            th1 = self.nn1([xb1, xb1d])
+            theta = self._rbf.early((xb1, xb1d, xb2, xb3))  # theta3 still without xbar_3d
+            th1 = theta[:n1]
             u1N = float(w1.dot(th1))
             H1 = f1U + abs(gammadot_d)
             chi1 = H1 * x1t
             t1 = tanh(chi1 / p.w1)
             u1r = th1_hat * H1 * t1
             x2c = -k1 * x1t - m1 * u1N - (1.0 - m1) * u1r
-            dw1 = p.dir_Gamma * (th1 * (m1 * x1t) - p.dir_delta_f * w1)
             dth1 = p.dir_rho * ((1.0 - m1) * chi1 * t1 - p.dir_delta * th1_hat)
             # Step 2: (69)
             xdot2d = (x2c - x2d) / p.alpha2
@@ -401,19 +433,21 @@ class Gndsc:
             x3t = x3 - x3d
             xb3d = (2.0 * xdot3d - w5s) / w5d
             m3 = 1.0 * B1 * B(xb2) * B(xb3) * B(xb3d) if B else 1.0
-            th3 = self.nn3([xb1, xb2, xb3, xb3d])
+            th3 = self._rbf.late(theta, (xb3d,))[n1:]
             u3N = float(w3.dot(th3))
             H3 = f3U + abs(xdot3d)
             chi3 = H3 * x3t
             t3 = tanh(chi3 / p.w3)
             u3r = th3_hat * H3 * t3
             u = k3 * x3t + x2t - m3 * u3N + (1.0 - m3) * u3r
-            dw3 = -p.dir_Gamma * (th3 * (m3 * x3t) + p.dir_delta_f * w3)
+            # (64), (80): p.dir_Gamma * (th1 * (m1 * x1t) - p.dir_delta_f * w1) and
+            # -p.dir_Gamma * (th3 * (m3 * x3t) + p.dir_delta_f * w3), both at once
+            dw = self._dw(s[self.W:], theta, m1 * x1t, m3 * x3t)
             dth3 = p.dir_rho * ((1.0 - m3) * chi3 * t3 - p.dir_delta * th3_hat)
             dWg1 = dWg3 = 0.0
 
         return Evaluation(u, h_r, e_h, gamma_d, gammadot_d, x1t, x2c, x2t, x3c, x3t, xdot2d, xdot3d,
-                          m1, m3, u1N, u3N, u1r, u3r, dw1, dw3, dWg1, dWg3, dth1, dth3)
+                          m1, m3, u1N, u3N, u1r, u3r, dw[:n1], dw[n1:], dWg1, dWg3, dth1, dth3, dw=dw)
 
     def _evaluate_practical(self, s: np.ndarray, y: Measurement) -> Evaluation:
         """The laws of :meth:`evaluate` with the options beyond the paper. Each change is
@@ -571,6 +605,9 @@ class Gndsc:
             th3_hat = th3_hat + h * ev.dth3
         n[self.IH:self.W] = (int_e_h + h * ev.e_h, ev.x2c + (x2d - ev.x2c) * e2, ev.x3c + (x3d - ev.x3c) * e3,
                              Wg1, Wg3, th1_hat, th3_hat)
+        if ev.dw is not None:
+            n[self.W:] += h * ev.dw  # the sums of dw1 and dw3 apart, in one array
+            return n
         n1 = self.nn1.size
         n[self.W:self.W + n1] += h * ev.dw1
         n[self.W + n1:] += h * ev.dw3

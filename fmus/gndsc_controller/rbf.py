@@ -64,3 +64,98 @@ class RbfGrid:
         """Centre of node i in normalized coordinates (same ordering as the basis vector)."""
         idx = np.unravel_index(i, self.nodes)
         return np.array([c[j] for c, j in zip(self.centres, idx)])
+
+
+class RbfStack:
+    """The basis vectors of several grids stacked in one array, ``[theta_a, theta_b, ...]``, by the
+    same elementwise operations as each grid's :meth:`RbfGrid.__call__` (so the same rounding),
+    with the 1-D factors of every grid in one pass and each gather-multiply over every grid at once.
+
+    ``inputs[g][d]`` is the position of grid g's input d in the value list. Positions below
+    ``n_early`` are given to :meth:`early`; the rest, known later, to :meth:`late`, which
+    multiplies their factors in last (they must be the trailing inputs of their grids).
+    """
+
+    def __init__(self, grids: Sequence[RbfGrid], inputs: Sequence[Sequence[int]], n_early: int):
+        self.grids = list(grids)
+        self.size = sum(g.size for g in self.grids)
+        starts = np.cumsum([0] + [g.size for g in self.grids]).tolist()
+        self.parts = [slice(a, b) for a, b in zip(starts[:-1], starts[1:])]
+        seg = {True: [], False: []}  # early/late: (input, centres, -k, g, d) per 1-D factor
+        for g, (grid, ins) in enumerate(zip(self.grids, inputs)):
+            if len(ins) != len(grid.nodes):
+                raise ValueError(f"grid {g}: {len(grid.nodes)} inputs, {len(ins)} positions given")
+            if any(a >= n_early > b for a, b in zip(ins, ins[1:])) or ins[0] >= n_early:
+                raise ValueError(f"grid {g}: the late inputs must be its trailing ones")
+            for d, i in enumerate(ins):
+                seg[i < n_early].append((i if i < n_early else i - n_early, grid.centres[d],
+                                         -grid._inv2s2[d], g, d))
+        self._pass = {}
+        offset = {}
+        for early, segs in seg.items():
+            if not segs:
+                self._pass[early] = None
+                continue
+            where = np.concatenate([np.full(len(c), i, dtype=np.intp) for i, c, _, _, _ in segs])
+            c = np.concatenate([c for _, c, _, _, _ in segs])
+            nk = np.concatenate([np.full(len(c), k) for _, c, k, _, _ in segs])
+            a = 0
+            for _, cc, _, g, d in segs:
+                offset[g, d] = (early, a)
+                a += len(cc)
+            self._pass[early] = (where, c, nk)
+        # gathers: factor d of every grid that has an input d, in one index array over the grids
+        # that have it (contiguous: the grids are in order and every one has input 0)
+        self._gathers = {True: [], False: []}
+        for d in range(max(len(g.nodes) for g in self.grids)):
+            for early in (True, False):
+                gs = [g for g, grid in enumerate(self.grids)
+                      if d < len(grid.nodes) and offset[g, d][0] == early]
+                if not gs:
+                    continue
+                runs = [[gs[0]]]
+                for g in gs[1:]:
+                    (runs[-1].append(g) if g == runs[-1][-1] + 1 else runs.append([g]))
+                for run in runs:
+                    idx = np.concatenate([self._local(g, d) + offset[g, d][1] for g in run])
+                    sl = slice(self.parts[run[0]].start, self.parts[run[-1]].stop)
+                    self._gathers[early].append((d == 0, sl, idx))
+        self._scaled = [(self.parts[g], grid.scale) for g, grid in enumerate(self.grids) if grid.scale != 1.0]
+
+    def _local(self, g: int, d: int) -> np.ndarray:
+        """Grid g's gather index of its input d, relative to that input's own 1-D factors."""
+        grid = self.grids[g]
+        return grid._idx[d] - grid._parts[d].start
+
+    @staticmethod
+    def _factors(values, where, c, nk) -> np.ndarray:
+        d = np.array(values, dtype=float)[where]
+        d -= c
+        d *= d
+        d *= nk
+        return np.exp(d)
+
+    def early(self, values: Sequence[float]) -> np.ndarray:
+        """The stacked basis from the early inputs (complete when every input is early)."""
+        e = self._factors(values, *self._pass[True])
+        theta = None
+        for first, sl, idx in self._gathers[True]:
+            if first:
+                theta = e[idx]
+            else:
+                theta[sl] *= e[idx]
+        if self._pass[False] is None:
+            self._scale(theta)
+        return theta
+
+    def late(self, theta: np.ndarray, values: Sequence[float]) -> np.ndarray:
+        """Multiply the factors of the late inputs into ``theta`` (in place) and return it."""
+        e = self._factors(values, *self._pass[False])
+        for _, sl, idx in self._gathers[False]:
+            theta[sl] *= e[idx]
+        self._scale(theta)
+        return theta
+
+    def _scale(self, theta):
+        for sl, scale in self._scaled:
+            theta[sl] *= scale

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from fmus.gndsc_controller.rbf import RbfGrid
+from fmus.gndsc_controller.rbf import RbfGrid, RbfStack
 from fmus.gndsc_controller.switching import normalize, smooth_switch
 
 R1, R2 = 0.1, 1.0  # Section VI: r_i1 = 0.1, r_i2 = 1
@@ -155,6 +155,32 @@ def test_prefactor_value_one_dimension():
     g = RbfGrid([21], prefactor=True)
     assert g.scale == pytest.approx(1.0 / (math.sqrt(2 * math.pi) * 0.1), rel=1e-14)
     assert RbfGrid([21], prefactor=False).scale == 1.0
+
+
+@pytest.mark.parametrize("prefactor", [True, False])
+@pytest.mark.parametrize("nodes, inputs, n_early", [
+    (((21,), (7, 7, 3)), ([0], [0, 1, 2]), 3),           # the indirect design's two networks
+    (((7, 3), (7, 7, 3, 3)), ([0, 1], [0, 2, 3, 4]), 4),  # the direct design's: xbar_3d comes later
+    (((5,), (4, 2)), ([0], [1, 0]), 2)])
+def test_stack_equals_each_grid_bit_for_bit(nodes, inputs, n_early, prefactor):
+    """The stacked basis is each grid's own basis, the same floating-point numbers (the same
+    operations in another arrangement), whether every input is known at once or the late ones
+    are multiplied in afterwards."""
+    rng = np.random.default_rng(7)
+    grids = [RbfGrid(n, width=0.9, prefactor=prefactor) for n in nodes]
+    stack = RbfStack(grids, inputs, n_early)
+    for _ in range(5):
+        x = rng.uniform(-1.3, 1.3, max(max(i) for i in inputs) + 1).tolist()
+        theta = stack.early(x[:n_early])
+        if n_early < len(x):
+            theta = stack.late(theta, x[n_early:])
+        expect = np.concatenate([g([x[i] for i in ins]) for g, ins in zip(grids, inputs)])
+        assert theta.shape == expect.shape and np.array_equal(theta, expect)
+
+
+def test_stack_refuses_a_late_input_before_an_early_one():
+    with pytest.raises(ValueError, match="trailing"):
+        RbfStack([RbfGrid([3, 3])], [[1, 0]], 1)
 
 
 def test_bad_node_count_rejected():
