@@ -177,7 +177,17 @@ class SlaveCore:
         # fast paths (see _plain_real): Real variables with the library's default getter/setter
         self._plain: Dict[int, str] = {}
         self._real_getters: Dict[Tuple[int, ...], Any] = {}
+        self._real_setters: Dict[Tuple[int, ...], Any] = {}
         self._cache_key = -1
+        self._good: Optional[tuple] = None  # the outputs after the last evaluation, all finite
+        cls = type(self)
+        # the state a step changes: the hidden state alone, unless a subclass saves more (see _step_snapshot)
+        self._own_state = (cls._get_fmu_state is not SlaveCore._get_fmu_state
+                           or cls._set_fmu_state is not SlaveCore._set_fmu_state)
+        hidden = tuple(self.hidden_state)
+        self._hidden_get = (operator.attrgetter(*hidden) if len(hidden) > 1
+                            else (lambda o, _g=operator.attrgetter(*hidden): (_g(o),)) if hidden
+                            else (lambda o: ()))
 
     # ---- declaration -------------------------------------------------------------------------
     def _variable(self, var: Var):
@@ -269,6 +279,15 @@ class SlaveCore:
         self._stop_time = None if stop_time is None else float(stop_time)
 
     def _set_floats(self, vrs, values):
+        names = self._real_setters.get(tuple(vrs))
+        if names is None:
+            names = self._real_setter(tuple(vrs))
+        if names and not self._bad_inputs:
+            total = sum(values)
+            if total - total == 0.0:  # every value finite: what the loop below does, at once
+                self.__dict__.update(zip(names, values))
+                self._dirty = True
+                return
         plain = self._plain
         bad = self._bad_inputs
         for vr, value in zip(vrs, values):
@@ -289,6 +308,16 @@ class SlaveCore:
             self._base_set_float([vr], [value])
         self._dirty = True
 
+    def _real_setter(self, key: Tuple[int, ...]):
+        """The attribute names of a batch of plain Real value references, or False (the loop of
+        :meth:`_set_floats`): each must be a plain instance attribute, not a class attribute."""
+        plain, cls = self._plain, type(self)
+        ok = key and all(vr in plain and not hasattr(cls, plain[vr]) for vr in key)
+        names = tuple(plain[vr] for vr in key) if ok else False
+        if len(self._real_setters) < 256:
+            self._real_setters[key] = names
+        return names
+
     def _refresh(self):
         """Bring the outputs up to date with the inputs.
 
@@ -305,22 +334,27 @@ class SlaveCore:
                 return
             self.initialize()
         self._structure()
-        before = self._outputs_get(self)
+        before = self._good
+        if before is None:
+            before = self._outputs_get(self)
         try:
             self.update_outputs()
         except (ArithmeticError, ValueError) as e:
             self._eval_problem = f"outputs cannot be evaluated at t = {self.time} s: {e}"
             self.log(self._eval_problem, status=self._ERROR)
             return
-        total = sum(self._outputs_get(self))
+        now = self._outputs_get(self)
+        total = sum(now)
         if total - total != 0.0:  # an output is inf or nan: it does not leave the FMU
             bad = next(n for n in self._outputs if not math.isfinite(getattr(self, n)))
             self._eval_problem = (f"output {bad} would be {getattr(self, bad)} at t = {self.time} s with the "
                                   "current inputs: the last finite outputs are kept and doStep is refused")
             for name, value in zip(self._outputs, before):
                 setattr(self, name, value)
+            self._good = before
             self.log(self._eval_problem, status=self._ERROR)
             return
+        self._good = now
         self._eval_problem = None
         self._dirty = False
 
@@ -433,10 +467,9 @@ class SlaveCore:
         (inputs and parameters are held; outputs are evaluated from them and the states) and
         replaces a hidden array rather than writing into it, so references are kept, not copies.
         A refused step restores them with :meth:`_step_restore`."""
-        cls = type(self)
-        if cls._get_fmu_state is not SlaveCore._get_fmu_state or cls._set_fmu_state is not SlaveCore._set_fmu_state:
+        if self._own_state:
             return self._get_fmu_state()  # a subclass saves more: use its own state
-        return [getattr(self, a) for a in self.hidden_state], self._dirty, self._stepped
+        return self._hidden_get(self), self._dirty, self._stepped
 
     def _step_restore(self, saved):
         if isinstance(saved, dict):
@@ -477,5 +510,6 @@ class SlaveCore:
             setattr(self, a, np.array(value, dtype=float) if a in arrays else copy.deepcopy(value))
         self._bad_inputs = dict(state.get("__bad_inputs__", {}))
         self._param_problems = list(state.get("__param_problems__", []))
+        self._good = None  # the restored outputs are the last finite ones
         self._dirty = True  # outputs are recomputed from the restored inputs and states
         self._state_restored()

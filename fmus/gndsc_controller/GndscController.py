@@ -183,8 +183,7 @@ class GndscController(CoSimSlave):
         y = self._measurement()
         ev = c.evaluate(self.xc, y)
         self._ev = ev
-        for name, value in zip(_EV_OUTPUTS, _EV_GET(ev)):
-            setattr(self, name, float(value))
+        self.__dict__.update(zip(_EV_OUTPUTS, map(float, _EV_GET(ev))))  # plain attributes (core)
         head = self.xc[:c.W].tolist()
         self.x2d = head[c.X2D]
         self.x3d = head[c.X3D]
@@ -203,17 +202,21 @@ class GndscController(CoSimSlave):
         return self._norms[1]
 
     def step_check(self):
-        # advance checked the states; the outputs of the states alone are entries of xc and the
-        # two weight norms (an overflow of the sum of squares); the rest is evaluated when read
-        n1, n3 = self._norms_of_xc(self.core())
+        # the states and the outputs of the states alone: the entries of xc before the weights and
+        # the two weight norms (finite norms: finite weights, no overflow of the sum of squares);
+        # the rest is evaluated when read
+        c = self.core()
+        n1, n3 = self._norms_of_xc(c)
+        head = sum(self.xc[:c.W].tolist())
+        if head - head == 0.0 and math.isfinite(n1) and math.isfinite(n3):
+            return None
+        if not np.isfinite(self.xc).all():
+            return "a controller state became non-finite"
         if not (math.isfinite(n1) and math.isfinite(n3)):
             return f"output norm_w1 or norm_w3 became {n1 if not math.isfinite(n1) else n3}"
-        return None
+        return None  # finite entries whose sum overflows
 
     def advance(self, t, h):
-        c = self.core()
-        xc = c.advance(self.xc, self._ev, self._measurement(), h)
-        if not np.isfinite(xc).all():
-            return "a controller state became non-finite"
-        self.xc = xc
+        # the new state is checked by step_check (a refused step restores the old one)
+        self.xc = self.core().advance(self.xc, self._ev, self._measurement(), h)
         return None

@@ -38,12 +38,18 @@ class VelocityPid(CoSimSlave):
         self.I = 0.0
         self.x_f = 0.0
 
+    def _state_restored(self):
+        self.__dict__.pop("_gains_cache", None)  # rebuilt from the restored parameters
+        self.__dict__.pop("_gains_key", None)
+
     def check_parameters(self):
         if self.Phi_min >= self.Phi_max:
             return [f"parameters Phi_min = {self.Phi_min}, Phi_max = {self.Phi_max}: expected Phi_min < Phi_max"]
         return []
 
     def _gains(self):
+        if self._stepped and "_gains_cache" in self.__dict__:
+            return self._gains_cache  # parameters are fixed after initialization
         key = (self.Kp, self.Ki, self.Kd, self.T_f, bool(self.limits), self.Phi_min, self.Phi_max)
         if key != self.__dict__.get("_gains_key"):  # built once per parameter set, not twice a step
             self._gains_cache, self._gains_key = PidGains(*key), key
