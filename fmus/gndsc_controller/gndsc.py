@@ -277,6 +277,10 @@ class Gndsc:
         ``Gamma (theta (x~ m) - delta w)`` with d = -delta (a - b is a + (-b) exactly), and for the
         direct step 3 ``-Gamma (theta (m x~) + delta w)``."""
         p, n1 = self.p, self.nn1.size
+        self._cv = tuple(self._c[k] for k in (
+            "half_rho0", "h0_ref", "hs", "S", "m", "g", "cbar", "Iyy", "abs_zT", "abs_CL_0", "abs_CL_a",
+            "abs_CM_a2", "abs_CM_a", "abs_CM_0", "tb3", "tb2", "tb1", "tb0", "margin", "neg_kh", "kh", "neg_ki",
+            "ki", "win"))  # the constants of evaluate, unpacked at once
         if p.design == INDIRECT:
             self._rbf = RbfStack([self.nn1, self.nn3], [[0], [0, 1, 2]], 3)
             g = (p.ind_Gamma_f, p.ind_Gamma_f)
@@ -351,18 +355,20 @@ class Gndsc:
             return self._evaluate_practical(s, y)
         # The laws below are those of f1U, f3U, thrust_bound, qbar, m and normalize, inlined with the
         # parameter-only factors precomputed (_constants): the same operations in the same order.
-        p, c = self.p, self._c
+        p = self.p
+        (half_rho0, h0_ref, hs, S, m_, g_, cbar, Iyy, abs_zT, abs_CL_0, abs_CL_a, abs_CM_a2, abs_CM_a, abs_CM_0,
+         tb3, tb2, tb1, tb0, margin, neg_kh, kh, neg_ki, ki, win) = self._cv
         k1, k2, k3 = self.k
         h_r, hdot_r, hddot_r, int_e_h, x2d, x3d, Wg1, Wg3, th1_hat, th3_hat = s[:self.W].tolist()
         V, h = y.V, y.h
-        qbar = c["half_rho0"] * math.exp(-(h - c["h0_ref"]) / c["hs"]) * V * V
-        qS = qbar * c["S"]
+        qbar = half_rho0 * math.exp(-(h - h0_ref) / hs) * V * V
+        qS = qbar * S
         # FPA command (7) and its derivative (10)
         e_h = h - h_r
-        gamma_d = (c["neg_kh"] * e_h - c["ki"] * int_e_h + hdot_r) / V
-        gammadot_d = (c["neg_ki"] * e_h - c["kh"] * (V * math.sin(y.gamma) - hdot_r) + hddot_r) / V
+        gamma_d = (neg_kh * e_h - ki * int_e_h + hdot_r) / V
+        gammadot_d = (neg_ki * e_h - kh * (V * math.sin(y.gamma) - hdot_r) + hddot_r) / V
         x1, x2, x3 = y.gamma, y.theta, y.q
-        (w1s, w1d), (w2s, w2d), (w3s, w3d), (w4s, w4d), (w5s, w5d) = c["win"]
+        (w1s, w1d), (w2s, w2d), (w3s, w3d), (w4s, w4d), (w5s, w5d) = win
         xb1 = (2.0 * x1 - w1s) / w1d
         xb2 = (2.0 * x2 - w2s) / w2d
         xb3 = (2.0 * x3 - w3s) / w3d
@@ -372,12 +378,11 @@ class Gndsc:
         w3 = s[self.W + n1:]
         alpha = x2 - x1
         # bounds f1U (Assumption 3) and f3U
-        m_ = c["m"]
-        f1U = c["margin"] * (qS * (c["abs_CL_0"] + c["abs_CL_a"] * abs(x1)) / (m_ * V) + c["g"] / V)
+        f1U = margin * (qS * (abs_CL_0 + abs_CL_a * abs(x1)) / (m_ * V) + g_ / V)
         a = abs(alpha)
-        tb = c["tb3"] * a ** 3 + c["tb2"] * a ** 2 + c["tb1"] * a + c["tb0"]
-        m0 = qS * c["cbar"] * (c["abs_CM_a2"] * a * a + c["abs_CM_a"] * a + c["abs_CM_0"])
-        f3U = c["margin"] * (c["abs_zT"] * tb + m0) / c["Iyy"]
+        tb = tb3 * a ** 3 + tb2 * a ** 2 + tb1 * a + tb0
+        m0 = qS * cbar * (abs_CM_a2 * a * a + abs_CM_a * a + abs_CM_0)
+        f3U = margin * (abs_zT * tb + m0) / Iyy
         B = self.B if p.switching else None
         tanh = math.tanh
 

@@ -165,9 +165,11 @@ class HfvPlant(CoSimSlave):
         except (OverflowError, ValueError, ZeroDivisionError) as e:
             return (f"integration from V = {x0[0]} ft/s, h = {x0[1]} ft, alpha = {x0[2]} rad failed "
                     f"({type(e).__name__}: {e})")
-        for name, value in zip(STATE, x):
-            if not math.isfinite(value):
-                return f"state {name} became {value}"
+        total = sum(x)
+        if total - total != 0.0:  # some state is inf or nan (or their sum overflows): find it
+            for name, value in zip(STATE, x):
+                if not math.isfinite(value):
+                    return f"state {name} became {value}"
         if not x[0] > 0.0:
             return f"state V = {x[0]} ft/s: impossible (expected V > 0)"
         self.x_V, self.x_h, self.x_alpha, self.x_gamma, self.x_q = x

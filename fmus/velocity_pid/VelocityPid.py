@@ -69,6 +69,9 @@ class VelocityPid(CoSimSlave):
     def step_check(self):
         # the states; the outputs V_r = r[0] and, with the input V, e_V and Phi are evaluated when read
         r = self.r.tolist()
+        total = self.I + self.x_f + r[0] + r[1] + r[2]
+        if total - total == 0.0:
+            return None
         for name, value in (("I", self.I), ("x_f", self.x_f), ("r", r[0]), ("rdot", r[1]), ("rddot", r[2])):
             if not math.isfinite(value):
                 return f"state {name} became {value}"
