@@ -440,9 +440,35 @@ class FixedStep:
 
     def __init__(self, algo: Algorithm, start: float, h: float, n_total: int):
         self.algo, self.start, self.h, self.n_total = algo, start, h, n_total
+        self._uniform = None  # (do_step of each slave, compiled exchange, gets, sets) or False
+
+    def _uniform_plan(self):
+        """With every slave at the base step and a Jacobi or dependency exchange, every base step is
+        the same: each slave steps by h, then the one exchange of all slaves (compiled once)."""
+        algo = self.algo
+        if not algo._uniform or algo.scheme is Scheme.GAUSS_SEIDEL:
+            return False
+        _, fns, n_get, n_set = algo._compiled_plan(algo.plan(algo._every))
+        return tuple(s.do_step for s in algo.slaves), fns, n_get, n_set
 
     def base_step(self, n: int) -> None:
         algo, n1 = self.algo, n + 1
+        u = self._uniform
+        if u is None:
+            u = self._uniform = self._uniform_plan()
+        if u and n1 <= self.n_total:  # what algo.step and algo.exchange do here, without their dispatch
+            steps, fns, n_get, n_set = u
+            t, h = self.start + n * self.h, self.h
+            for step in steps:
+                step(t, h)
+            calls = algo.calls
+            calls["step"] += len(steps)
+            t = self.start + n1 * self.h
+            for f in fns:
+                f(t)
+            calls["get"] += n_get
+            calls["set"] += n_set
+            return
         algo.step(n, self.n_total, self.start, self.h)
         algo.exchange(n1, self.start + n1 * self.h, n1 == self.n_total)
 

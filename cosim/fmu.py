@@ -111,6 +111,7 @@ class FmuSlave:
                              instance=self.name) from None
         self.component = self.fmu.component
         self._c_comp = ctypes.c_void_p(self.component)
+        self._c_h = None
 
     def call(self, what: str, fn, *args, t=None):
         from fmpy.fmi1 import FMICallException
@@ -186,7 +187,10 @@ class FmuSlave:
         b[0]()
 
     def do_step(self, t, h):
-        st = self._c_step(self._c_comp, ctypes.c_double(t), ctypes.c_double(h), 1)
+        ch = self._c_h
+        if ch is None or ch.value != h:  # the step as a C double, made once while it stays the same
+            ch = self._c_h = ctypes.c_double(h)
+        st = self._c_step(self._c_comp, ctypes.c_double(t), ch, 1)
         if st > 1:
             raise self._fail(f"fmi2DoStep (h = {h:.10g} s)", st, t) from None
         self.time = t + h
