@@ -367,18 +367,24 @@ class SlaveCore:
             getter = self._real_getter(key)
         if getter is False:
             return self._base_get_float(vrs)
-        if len(key) == 1:
-            return [float(getter(self))]
-        return list(map(float, getter(self)))
+        item, attr, one = getter
+        # outputs up to date: their values are those the evaluation just checked (self._good)
+        v = item(self._good) if item is not None and not self._dirty else attr(self)
+        return [float(v)] if one else list(map(float, v))
 
     def _real_getter(self, key: Tuple[int, ...]):
-        """One attrgetter for a batch of plain Real value references (False: use the library's loop,
-        which also raises for unknown or non-Real references)."""
+        """For a batch of plain Real value references: (getter of their values from the tuple of
+        outputs, or None when not all are outputs; attrgetter of the attributes; one value).
+        False: use the library's loop, which also raises for unknown or non-Real references."""
         plain = self._plain
         if not key or any(vr not in plain for vr in key):
             getter = False
         else:
-            getter = operator.attrgetter(*(plain[vr] for vr in key))
+            names = [plain[vr] for vr in key]
+            self._structure()
+            pos = {n: k for k, n in enumerate(self._outputs)}
+            item = operator.itemgetter(*(pos[n] for n in names)) if all(n in pos for n in names) else None
+            getter = (item, operator.attrgetter(*names), len(key) == 1)
         if len(self._real_getters) < 256:
             self._real_getters[key] = getter
         return getter

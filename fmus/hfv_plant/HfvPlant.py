@@ -90,6 +90,8 @@ class HfvPlant(CoSimSlave):
     # ---- helpers -------------------------------------------------------------------------------
     def _coefficients(self):
         """Effective plant coefficients for the current perturbation parameters (cached)."""
+        if self._stepped and self._praw is not None:
+            return self._plant  # parameters are fixed after initialization
         raw = _PERTURBATIONS_GET(self)
         if raw == self._praw:  # the same values as last time (cheaper than converting them again)
             return self._plant
@@ -156,6 +158,7 @@ class HfvPlant(CoSimSlave):
 
     def _state_restored(self):
         self._sf = None
+        self._praw = None  # the coefficients are checked against the restored parameters
 
     def advance(self, t, h):
         de, phi = self._inputs()
