@@ -79,23 +79,32 @@ class MemoryRecorder(Observer):
         self.columns: List[str] = []
         self._chunks: List[np.ndarray] = []
         self._cur: Optional[np.ndarray] = None
+        self._times: List[float] = []
         self._n = 0
 
     def start(self, columns):
         self.columns = list(columns)
         self._cur = np.empty((self.chunk, len(columns) + 1))
+        self._times: List[float] = []
         self._n = 0
 
     def observe(self, t, row):
         if self._n == self.chunk:
+            self._close_chunk()
             self._chunks.append(self._cur)
             self._cur = np.empty_like(self._cur)
             self._n = 0
-        self._cur[self._n, 0] = t
+        self._times.append(t)  # the time column is written once per chunk
         self._cur[self._n, 1:] = row
         self._n += 1
 
+    def _close_chunk(self):
+        self._cur[self._n - len(self._times):self._n, 0] = self._times  # the rows since the last write
+        self._times = []
+
     def arrays(self) -> np.ndarray:
+        if self._cur is not None and self._times:
+            self._close_chunk()
         parts = self._chunks + ([self._cur[: self._n]] if self._cur is not None else [])
         return np.concatenate(parts) if parts else np.zeros((0, len(self.columns) + 1))
 

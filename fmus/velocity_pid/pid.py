@@ -76,8 +76,10 @@ def advance(g: PidGains, s: PidState, e: float, h: float) -> PidState:
         The integral by one Euler step (held while saturated in the direction of ``e``) and the
         derivative filter by its exact solution.
     """
-    Phi, u, _ = output(g, s, e)
-    saturated = g.limits and ((u > g.Phi_max and e > 0.0) or (u < g.Phi_min and e < 0.0))
+    saturated = False
+    if g.limits:  # the unlimited output decides (without limits nothing is held)
+        _, u, _ = output(g, s, e)
+        saturated = (u > g.Phi_max and e > 0.0) or (u < g.Phi_min and e < 0.0)
     I = s.I if saturated else s.I + e * h
     x_f = e + (s.x_f - e) * math.exp(-h / g.T_f)
     return PidState(I=I, x_f=x_f)
