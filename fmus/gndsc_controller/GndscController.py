@@ -182,7 +182,7 @@ class GndscController(CoSimSlave):
         c = self.core()
         y = self._measurement()
         ev = c.evaluate(self.xc, y)
-        self._ev = ev
+        self._ev, self._ev_y = ev, y  # advance uses both (doStep evaluates first if an input changed)
         self.__dict__.update(zip(_EV_OUTPUTS, map(float, _EV_GET(ev))))  # plain attributes (core)
         head = self.xc[:c.W].tolist()
         self.x2d = head[c.X2D]
@@ -218,5 +218,5 @@ class GndscController(CoSimSlave):
 
     def advance(self, t, h):
         # the new state is checked by step_check (a refused step restores the old one)
-        self.xc = self.core().advance(self.xc, self._ev, self._measurement(), h)
+        self.xc = self.core().advance(self.xc, self._ev, self._ev_y, h)
         return None

@@ -137,14 +137,17 @@ class RbfStack:
 
     def early(self, values: Sequence[float]) -> np.ndarray:
         """The stacked basis from the early inputs (complete when every input is early)."""
-        e = self._factors(values, *self._pass[True])
-        theta = None
-        for first, sl, idx in self._gathers[True]:
-            if first:
-                theta = e[idx]
-            else:
-                theta[sl] *= e[idx]
-        if self._pass[False] is None:
+        where, c, nk = self._pass[True]
+        d = np.array(values, dtype=float)[where]  # as _factors, inlined
+        d -= c
+        d *= d
+        d *= nk
+        e = np.exp(d)
+        (_, _, idx), *rest = self._gathers[True]  # the first gather is input 0 of every grid
+        theta = e[idx]
+        for _, sl, idx in rest:
+            theta[sl] *= e[idx]
+        if self._scaled and self._pass[False] is None:
             self._scale(theta)
         return theta
 
