@@ -281,6 +281,20 @@ def test_nonfinite_input_discarded(make, design, name, value):
     ctrl.fmu.doStep(H, H)
 
 
+def test_weights_that_would_overflow_refuse_the_step(make):
+    """Only the NN weights overflow: with e_h = 0 (h at the reference) every other state stays finite
+    over a step of 1e308 s, while h * dw1 with Gamma_f = 1000 exceeds the largest double. The step
+    is refused (fmi2Discard), the outputs stay as they were, and a normal step then goes through."""
+    ctrl = make("GndscController").setup({"ind_Gamma_f": 1000.0})
+    ctrl.set(gamma=0.004)
+    before = ctrl.get(CTRL_OUT)
+    assert np.all(np.isfinite(before))
+    assert_discard(ctrl, 0.0, 1e308, "refused", "non-finite")
+    assert ctrl.get(CTRL_OUT) == before
+    ctrl.fmu.doStep(0.0, H)
+    assert np.all(np.isfinite(ctrl.get(CTRL_OUT)))
+
+
 @pytest.mark.parametrize("params, words", [
     ({"r_i1": 1.5}, ["r_i1 = 1.5", "r_i2 = 1.0", "r_i1 < r_i2"]),
     ({"x2_lo": 0.09}, ["x2_lo = 0.09", "x2_hi = 0.09", "x2_lo < x2_hi"]),
