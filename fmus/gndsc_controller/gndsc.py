@@ -207,8 +207,9 @@ class Evaluation:
     # practical variant: True while a limit holds the integral of (7) or the adaptation laws
     freeze_int: bool = False
     freeze_adapt: bool = False
-    # [dw1, dw3] in one array (dw1, dw3 are views of it), or None: advance adds them apart
-    dw: Optional[np.ndarray] = field(default=None, repr=False)
+    #: not a field: [dw1, dw3] in one array (dw1, dw3 are views of it) where evaluate sets it, else
+    #: None and advance adds them apart
+    dw = None
 
 
 class Gndsc:
@@ -451,8 +452,10 @@ class Gndsc:
             dth3 = p.dir_rho * ((1.0 - m3) * chi3 * t3 - p.dir_delta * th3_hat)
             dWg1 = dWg3 = 0.0
 
-        return Evaluation(u, h_r, e_h, gamma_d, gammadot_d, x1t, x2c, x2t, x3c, x3t, xdot2d, xdot3d,
-                          m1, m3, u1N, u3N, u1r, u3r, dw[:n1], dw[n1:], dWg1, dWg3, dth1, dth3, dw=dw)
+        ev = Evaluation(u, h_r, e_h, gamma_d, gammadot_d, x1t, x2c, x2t, x3c, x3t, xdot2d, xdot3d,
+                        m1, m3, u1N, u3N, u1r, u3r, dw[:n1], dw[n1:], dWg1, dWg3, dth1, dth3)
+        ev.dw = dw
+        return ev
 
     def _evaluate_practical(self, s: np.ndarray, y: Measurement) -> Evaluation:
         """The laws of :meth:`evaluate` with the options beyond the paper. Each change is
