@@ -61,6 +61,11 @@ class FmuSlave:
         # the C functions fmpy wraps, called directly (status checked here: > fmi2Warning fails), as
         # fresh function pointers without argtypes: every argument is passed as a ctypes object of
         # the C type (no per-call conversion); see _raw
+        self._lib = self.fmu.dll
+        if str(md.generationTool or "").startswith("PythonFMU"):
+            # an FMU that runs Python in this interpreter takes the GIL back at once on every call:
+            # call it with the GIL held (ctypes.PyDLL), not released and taken back twice per call
+            self._lib = ctypes.PyDLL(self.fmu.dll._name, handle=self.fmu.dll._handle)
         self._c_get, self._c_set, self._c_step = (self._raw(n) for n in ("fmi2GetReal", "fmi2SetReal", "fmi2DoStep"))
         self._get_bufs: Dict[Tuple[int, ...], tuple] = {}
         self._set_bufs: Dict[Tuple[int, ...], tuple] = {}
@@ -70,7 +75,7 @@ class FmuSlave:
     def _raw(self, name: str):
         """``name`` from the FMU's library without argtypes (fmpy's own pointer has them): the
         caller passes ctypes objects (c_void_p component, c_size_t counts, c_double times)."""
-        f = self.fmu.dll[name]
+        f = self._lib[name]
         f.restype = ctypes.c_int
         return f
 
