@@ -404,8 +404,11 @@ class SlaveCore:
         return False
 
     def do_step(self, current_time: float, step_size: float) -> bool:
-        stop = self._stop_time
-        if not (current_time == self.time and abs(current_time) < math.inf and 0.0 < step_size < math.inf
+        stop, now = self._stop_time, self.time
+        # the importer's time equals the FMU's or is close to it (time_close: a time computed as
+        # start + n h differs from the FMU's t + h in the last bits at most steps)
+        if not ((current_time == now or abs(current_time - now) <= TIME_RTOL * max(1.0, abs(current_time), abs(now)))
+                and abs(current_time) < math.inf and 0.0 < step_size < math.inf
                 and not self._param_problems and not self._bad_inputs
                 and (stop is None or current_time + step_size <= stop)):
             refused = self._check_step(current_time, step_size)  # the checks one by one, with messages
