@@ -61,6 +61,11 @@ class FmuSlave:
         # the C functions fmpy wraps, called directly (status checked here: > fmi2Warning fails), as
         # fresh function pointers without argtypes: every argument is passed as a ctypes object of
         # the C type (no per-call conversion); see _raw
+        self._lib = self.fmu.dll
+        if str(md.generationTool or "").startswith("PythonFMU"):
+            # an FMU that runs Python in this interpreter takes the GIL back at once on every call:
+            # call it with the GIL held (ctypes.PyDLL), not released and taken back twice per call
+            self._lib = ctypes.PyDLL(self.fmu.dll._name, handle=self.fmu.dll._handle)
         self._c_get, self._c_set, self._c_step = (self._raw(n) for n in ("fmi2GetReal", "fmi2SetReal", "fmi2DoStep"))
         self._get_bufs: Dict[Tuple[int, ...], tuple] = {}
         self._set_bufs: Dict[Tuple[int, ...], tuple] = {}
@@ -70,7 +75,7 @@ class FmuSlave:
     def _raw(self, name: str):
         """``name`` from the FMU's library without argtypes (fmpy's own pointer has them): the
         caller passes ctypes objects (c_void_p component, c_size_t counts, c_double times)."""
-        f = self.fmu.dll[name]
+        f = self._lib[name]
         f.restype = ctypes.c_int
         return f
 
@@ -111,6 +116,7 @@ class FmuSlave:
                              instance=self.name) from None
         self.component = self.fmu.component
         self._c_comp = ctypes.c_void_p(self.component)
+        self._c_h = None
 
     def call(self, what: str, fn, *args, t=None):
         from fmpy.fmi1 import FMICallException
@@ -186,7 +192,10 @@ class FmuSlave:
         b[0]()
 
     def do_step(self, t, h):
-        st = self._c_step(self._c_comp, ctypes.c_double(t), ctypes.c_double(h), 1)
+        ch = self._c_h
+        if ch is None or ch.value != h:  # the step as a C double, made once while it stays the same
+            ch = self._c_h = ctypes.c_double(h)
+        st = self._c_step(self._c_comp, ctypes.c_double(t), ch, 1)
         if st > 1:
             raise self._fail(f"fmi2DoStep (h = {h:.10g} s)", st, t) from None
         self.time = t + h
