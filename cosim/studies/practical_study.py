@@ -81,7 +81,6 @@ def run_one(case: Case, design: str, variant: str, step: float = 0.01, fmu_dir=N
     """One run through the FMUs and the master; the report row (and the series if asked)."""
     import cosim
     from cosim.errors import CosimError
-    from cosim.studies.global_claim import reentry_time
     from cosim.recorder import MemoryRecorder
 
     settings = {"gndsc.design": DESIGNS[design], "plant.limits": True, **case.settings()}
@@ -99,16 +98,38 @@ def run_one(case: Case, design: str, variant: str, step: float = 0.01, fmu_dir=N
     except CosimError as e:
         failure = str(e)
     data = rec.arrays()
-    cols = {n: data[:, 1 + i] for i, n in enumerate(rec.columns)}
+    cols = {n.split(".", 1)[1]: data[:, 1 + i] for i, n in enumerate(rec.columns)
+            if n in ("plant.alpha", "plant.gamma", "plant.theta", "plant.q", "plant.h", "plant.V",
+                     "gndsc.delta_e", "gndsc.h_r", "pid.V_r")}
     t = data[:, 0]
     n = len(t)
-    completed = failure is None and n > 0 and abs(t[-1] - case.stop) < 0.5 * step
-    peak_alpha = float(np.max(np.abs(cols["plant.alpha"]))) if n else math.nan
-    bounded = bool(completed and np.all(np.isfinite(data)) and peak_alpha < TUMBLE)
-    t_re = reentry_time(t, cols["plant.gamma"], cols["plant.theta"], cols["plant.q"]) if bounded else math.inf
-    de = cols["gndsc.delta_e"] if n else np.zeros(1)
-    e_h = float(cols["plant.h"][-1] - cols["gndsc.h_r"][-1]) if n else math.nan
-    e_V = float(cols["pid.V_r"][-1] - cols["plant.V"][-1]) if n else math.nan
+    judged = _judge(case, step, t, cols, failure is None and bool(np.all(np.isfinite(data))))
+    peak_alpha_deg = judged.pop("peak_alpha_deg")    # the row's column order: after min_h_loss
+    row = dict(case=case.name, design=design, variant=variant, step=step, stop=case.stop,
+               gamma0=case.gamma0, q0=case.q0, **judged,
+               min_h_loss=float(case_h0() - np.min(cols["h"])) if n else math.nan,
+               peak_alpha_deg=peak_alpha_deg, t_end=float(t[-1]) if n else 0.0,
+               options=json.dumps(options) if options else "")
+    out = {"row": row}
+    if keep_series:
+        out["series"] = {"t": t, "delta_e": cols["delta_e"] if n else np.zeros(1), "h": cols["h"],
+                         "h_r": cols["h_r"]}
+    return out
+
+
+def _judge(case: Case, step: float, t, cols: Dict[str, np.ndarray], finite: bool) -> Dict[str, object]:
+    """The targets of a run from its series (``cols``: alpha, gamma, theta, q, h, V, delta_e, h_r, V_r
+    on the grid ``t``); ``finite``: the run ended without error and every recorded value is finite."""
+    from cosim.studies.global_claim import reentry_time
+
+    n = len(t)
+    completed = n > 0 and abs(t[-1] - case.stop) < 0.5 * step
+    peak_alpha = float(np.max(np.abs(cols["alpha"]))) if n else math.nan
+    bounded = bool(completed and finite and peak_alpha < TUMBLE)
+    t_re = reentry_time(t, cols["gamma"], cols["theta"], cols["q"]) if bounded else math.inf
+    de = cols["delta_e"] if n else np.zeros(1)
+    e_h = float(cols["h"][-1] - cols["h_r"][-1]) if n else math.nan
+    e_V = float(cols["V_r"][-1] - cols["V"][-1]) if n else math.nan
     peak_de = float(np.max(np.abs(de)))
     if case.kind == "nominal":
         target = bool(bounded and peak_de <= DE_MAX + 1e-12 and abs(e_h) <= EH_NOMINAL and abs(e_V) <= EV_NOMINAL)
@@ -116,16 +137,8 @@ def run_one(case: Case, design: str, variant: str, step: float = 0.01, fmu_dir=N
         target = bool(bounded and abs(e_h) <= EH_RECOVERY)
     else:
         target = bool(bounded and math.isfinite(t_re) and abs(e_h) <= EH_RECOVERY)
-    row = dict(case=case.name, design=design, variant=variant, step=step, stop=case.stop,
-               gamma0=case.gamma0, q0=case.q0, bounded=bounded, target=target, t_re=t_re, e_h=e_h, e_V=e_V,
-               peak_de_deg=peak_de / DEG, tv_de=float(np.sum(np.abs(np.diff(de)))),
-               min_h_loss=float(case_h0() - np.min(cols["plant.h"])) if n else math.nan,
-               peak_alpha_deg=peak_alpha / DEG, t_end=float(t[-1]) if n else 0.0,
-               options=json.dumps(options) if options else "")
-    out = {"row": row}
-    if keep_series:
-        out["series"] = {"t": t, "delta_e": de, "h": cols["plant.h"], "h_r": cols["gndsc.h_r"]}
-    return out
+    return dict(bounded=bounded, target=target, t_re=t_re, e_h=e_h, e_V=e_V, peak_de_deg=peak_de / DEG,
+                tv_de=float(np.sum(np.abs(np.diff(de)))), peak_alpha_deg=peak_alpha / DEG)
 
 
 def run_inprocess(case: Case, design: str, options: Dict[str, object], step: float = 0.01) -> Dict[str, object]:
@@ -134,31 +147,14 @@ def run_inprocess(case: Case, design: str, options: Dict[str, object], step: flo
     Phi <= 1.0 with anti-windup. The plant's actuator limits are not needed there: the options clip
     delta_e to +-0.5236 rad inside the controller and the PID keeps Phi in [0, 1.0]. For fast searches
     and the cheap +-20 % test; the row has the keys of :func:`run_one` that the targets use."""
-    from cosim.studies.global_claim import reentry_time
     from cosim.studies.inprocess import simulate, with_params
     from fmus.velocity_pid.pid import PidGains
 
     g = with_params(design=DESIGNS[design], **options)
     x0 = (7850.0, case_h0(), case.theta0 - case.gamma0, case.gamma0, case.q0)
     o = simulate(H=step, stop=case.stop, gndsc=g, x0=x0, pid=PidGains(limits=True, Phi_max=1.0))
-    t = o["time"]
-    n = len(t)
-    completed = n > 0 and abs(t[-1] - case.stop) < 0.5 * step
-    peak_alpha = float(np.max(np.abs(o["alpha"]))) if n else math.nan
-    bounded = bool(completed and all(np.all(np.isfinite(v)) for v in o.values()) and peak_alpha < TUMBLE)
-    t_re = reentry_time(t, o["gamma"], o["theta"], o["q"]) if bounded else math.inf
-    de = o["delta_e"] if n else np.zeros(1)
-    e_h = float(o["h"][-1] - o["h_r"][-1]) if n else math.nan
-    e_V = float(o["V_r"][-1] - o["V"][-1]) if n else math.nan
-    peak_de = float(np.max(np.abs(de)))
-    if case.kind == "nominal":
-        target = bool(bounded and peak_de <= DE_MAX + 1e-12 and abs(e_h) <= EH_NOMINAL and abs(e_V) <= EV_NOMINAL)
-    elif case.kind == "long":
-        target = bool(bounded and abs(e_h) <= EH_RECOVERY)
-    else:
-        target = bool(bounded and math.isfinite(t_re) and abs(e_h) <= EH_RECOVERY)
-    return dict(case=case.name, design=design, bounded=bounded, target=target, t_re=t_re, e_h=e_h, e_V=e_V,
-                peak_de_deg=peak_de / DEG, tv_de=float(np.sum(np.abs(np.diff(de)))), peak_alpha_deg=peak_alpha / DEG)
+    finite = all(np.all(np.isfinite(v)) for v in o.values())
+    return dict(case=case.name, design=design, **_judge(case, step, o["time"], o, finite))
 
 
 def case_h0() -> float:
