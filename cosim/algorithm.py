@@ -180,6 +180,8 @@ class Algorithm:
         self._gs_ops: Dict[int, tuple] = {}  # slave -> (set callable or None, get callable or None)
         self._every = tuple(True for _ in self.slaves)
         self._uniform = all(d == 1 for d in self.dec)
+        self._do_steps: Optional[tuple] = None  # every slave's do_step, bound when first stepped
+        self._uniform_exchange = None  # the compiled exchange of every slave (see step_exchange) or False
         self.calls = {"get": 0, "set": 0, "step": 0}
         if self.scheme is Scheme.DEPENDENCY:
             self.plan(tuple(True for _ in self.slaves))  # refuse an algebraic loop before running
@@ -345,7 +347,10 @@ class Algorithm:
         return c
 
     def run_plan(self, ops: Sequence[Op], t: float) -> None:
-        _, fns, n_get, n_set = self._compiled_plan(ops)
+        self._run(self._compiled_plan(ops), t)
+
+    def _run(self, compiled: tuple, t: float) -> None:
+        _, fns, n_get, n_set = compiled
         for f in fns:
             f(t)
         calls = self.calls
@@ -405,15 +410,37 @@ class Algorithm:
                     calls["get"] += 1
             return
         if self._uniform and n < n_total:  # every slave steps by h (min(1, n_total - n) == 1)
-            for s in self.slaves:
-                s.do_step(t, h)
-            calls["step"] += len(self.slaves)
+            self._step_every(t, h)
             return
         dec = self.dec
         for i, s in enumerate(self.slaves):
             if active[i]:
                 s.do_step(t, min(dec[i], n_total - n) * h)
                 calls["step"] += 1
+
+    def _step_every(self, t: float, h: float) -> None:
+        steps = self._do_steps
+        if steps is None:
+            steps = self._do_steps = tuple(s.do_step for s in self.slaves)
+        for step in steps:
+            step(t, h)
+        self.calls["step"] += len(steps)
+
+    def step_exchange(self, n: int, n_total: int, start: float, h: float) -> None:
+        """:meth:`step` from point ``n``, then :meth:`exchange` at ``n + 1``. With every slave at
+        the base step and a Jacobi or dependency exchange every base step is the same: each slave
+        steps by h, then the one exchange of all slaves (compiled once), without the dispatch."""
+        n1 = n + 1
+        u = self._uniform_exchange
+        if u is None:
+            u = self._uniform_exchange = (self._compiled_plan(self.plan(self._every))
+                                          if self._uniform and self.scheme is not Scheme.GAUSS_SEIDEL else False)
+        if u and n1 <= n_total:
+            self._step_every(start + n * h, h)
+            self._run(u, start + n1 * h)
+            return
+        self.step(n, n_total, start, h)
+        self.exchange(n1, start + n1 * h, n1 == n_total)
 
     def _gs(self, i: int) -> tuple:
         """Gauss-Seidel: the compiled set of all inputs and get of all outputs of slave ``i``."""
@@ -440,37 +467,9 @@ class FixedStep:
 
     def __init__(self, algo: Algorithm, start: float, h: float, n_total: int):
         self.algo, self.start, self.h, self.n_total = algo, start, h, n_total
-        self._uniform = None  # (do_step of each slave, compiled exchange, gets, sets) or False
-
-    def _uniform_plan(self):
-        """With every slave at the base step and a Jacobi or dependency exchange, every base step is
-        the same: each slave steps by h, then the one exchange of all slaves (compiled once)."""
-        algo = self.algo
-        if not algo._uniform or algo.scheme is Scheme.GAUSS_SEIDEL:
-            return False
-        _, fns, n_get, n_set = algo._compiled_plan(algo.plan(algo._every))
-        return tuple(s.do_step for s in algo.slaves), fns, n_get, n_set
 
     def base_step(self, n: int) -> None:
-        algo, n1 = self.algo, n + 1
-        u = self._uniform
-        if u is None:
-            u = self._uniform = self._uniform_plan()
-        if u and n1 <= self.n_total:  # what algo.step and algo.exchange do here, without their dispatch
-            steps, fns, n_get, n_set = u
-            t, h = self.start + n * self.h, self.h
-            for step in steps:
-                step(t, h)
-            calls = algo.calls
-            calls["step"] += len(steps)
-            t = self.start + n1 * self.h
-            for f in fns:
-                f(t)
-            calls["get"] += n_get
-            calls["set"] += n_set
-            return
-        algo.step(n, self.n_total, self.start, self.h)
-        algo.exchange(n1, self.start + n1 * self.h, n1 == self.n_total)
+        self.algo.step_exchange(n, self.n_total, self.start, self.h)
 
     def stats(self) -> Dict[str, object]:
         return {}
