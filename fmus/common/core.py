@@ -18,9 +18,15 @@ else lives here, the same for both standards:
 pythonfmu ignores the return value of every callback but ``do_step``, and turns any exception into
 a fatal status. So a bad value is logged (status error) when it arrives, and the next ``doStep``
 refuses the step (returns False: discard) repeating the message, until the value is corrected.
+
+The evaluation of the outputs and the step run in the instance's own context (:mod:`contextvars`)
+with numpy's floating-point warnings off: the FMU checks every state and output it computes
+itself, so a step that would overflow is refused without a ``RuntimeWarning`` escaping into the
+importer's Python (a host loading the FMU into its own interpreter keeps its own numpy settings).
 """
 from __future__ import annotations
 
+import contextvars
 import copy
 import math
 import operator
@@ -184,6 +190,9 @@ class SlaveCore:
         # the state a step changes: the hidden state alone, unless a subclass saves more (see _step_snapshot)
         self._own_state = (cls._get_fmu_state is not SlaveCore._get_fmu_state
                            or cls._set_fmu_state is not SlaveCore._set_fmu_state)
+        ctx = contextvars.copy_context()
+        ctx.run(np.seterr, over="ignore", invalid="ignore", divide="ignore", under="ignore")
+        self._quiet = ctx.run  # call a function in the instance's context (numpy warnings off)
         hidden = tuple(self.hidden_state)
         self._hidden_get = (operator.attrgetter(*hidden) if len(hidden) > 1
                             else (lambda o, _g=operator.attrgetter(*hidden): (_g(o),)) if hidden
@@ -272,7 +281,7 @@ class SlaveCore:
             self.log(p, status=self._ERROR)
         self._initialized = True
         self._dirty = True
-        self._refresh()
+        self._quiet(self._refresh)
 
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
         self.time = float(start_time)
@@ -360,7 +369,7 @@ class SlaveCore:
 
     def _get_floats(self, vrs):
         if self._dirty:
-            self._refresh()
+            self._quiet(self._refresh)
         key = tuple(vrs)
         getter = self._real_getters.get(key)
         if getter is None:
@@ -414,6 +423,10 @@ class SlaveCore:
             refused = self._check_step(current_time, step_size)  # the checks one by one, with messages
             if refused is not None:
                 return refused
+        return self._quiet(self._step, current_time, step_size)
+
+    def _step(self, current_time: float, step_size: float) -> bool:
+        """The step after its checks (in the instance's context, see the module docstring)."""
         if self._dirty:
             self._refresh()
         if self._eval_problem:

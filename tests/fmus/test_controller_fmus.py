@@ -295,6 +295,31 @@ def test_weights_that_would_overflow_refuse_the_step(make):
     assert np.all(np.isfinite(ctrl.get(CTRL_OUT)))
 
 
+@pytest.mark.parametrize("params, inputs, h", [
+    ({"ind_Gamma_f": 1000.0}, {"gamma": 0.004}, 1e308),  # h * dw and the weight norms overflow
+    ({}, {"h": 86500.0}, 1e306),                          # the integral of e_h and the norms overflow
+])
+def test_a_refused_overflow_leaves_no_numpy_warning_in_the_host(make, params, inputs, h):
+    """The step whose numbers overflow is refused without a RuntimeWarning reaching this (host)
+    Python, and the host's numpy error settings are those it had; the host's own overflow still
+    warns (so the check below can see one)."""
+    import warnings
+
+    ctrl = make("GndscController").setup(params)
+    ctrl.set(**inputs)
+    before = np.geterr()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert_discard(ctrl, 0.0, h, "refused")
+        assert np.geterr() == before
+        assert not [w for w in caught if issubclass(w.category, RuntimeWarning)], [str(w.message) for w in caught]
+        big = np.array([1e200])
+        big.dot(big)
+    assert [str(w.message) for w in caught] == ["overflow encountered in dot"]
+    ctrl.fmu.doStep(0.0, H)
+    assert np.all(np.isfinite(ctrl.get(CTRL_OUT)))
+
+
 @pytest.mark.parametrize("params, words", [
     ({"r_i1": 1.5}, ["r_i1 = 1.5", "r_i2 = 1.0", "r_i1 < r_i2"]),
     ({"x2_lo": 0.09}, ["x2_lo = 0.09", "x2_hi = 0.09", "x2_lo < x2_hi"]),
