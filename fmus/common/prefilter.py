@@ -121,5 +121,16 @@ def step(state: np.ndarray, command: float, h: float, wn1: float, wn2: float, z:
     ndarray, shape (3,)
         The state after ``h`` seconds.
     """
-    Ad, Bd = discrete(float(wn1), float(wn2), float(z), float(h))
+    key = (wn1, wn2, z, h)
+    hold = _HOLD.get(key)
+    if hold is None:
+        hold = discrete(float(wn1), float(wn2), float(z), float(h))
+        if len(_HOLD) < 64:
+            _HOLD[key] = hold
+    Ad, Bd = hold
     return Ad @ state + Bd * command
+
+
+#: (wn1, wn2, z, h) as given -> discrete(...): one dict look-up per step instead of four float
+#: conversions and the cache of :func:`discrete`
+_HOLD: dict = {}

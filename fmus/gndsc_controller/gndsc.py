@@ -26,7 +26,7 @@ import numpy as np
 
 from ..common import prefilter
 from .rbf import RbfGrid, RbfStack
-from .switching import smooth_switch
+from .switching import switch_function
 from ..hfv_plant.model import PlantParams
 
 INDIRECT, DIRECT = 1, 2
@@ -240,7 +240,7 @@ class Gndsc:
                               or o.x2c_band_lo < o.x2c_band_hi or o.x3c_max > 0.0 or o.de_limits
                               or o.alpha_max > 0.0)
         self.plant = plant or PlantParams()
-        self.B = switch or (lambda x: smooth_switch(x, params.r_i1, params.r_i2, params.spread, params.b_order))
+        self.B = switch or switch_function(params.r_i1, params.r_i2, params.spread, params.b_order)
         pp = self.plant
         if params.design == INDIRECT:
             self.nn1 = RbfGrid([params.ind_N1], params.rbf_width, params.rbf_prefactor)

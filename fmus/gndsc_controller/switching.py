@@ -11,6 +11,7 @@ controller takes any callable B(xbar) -> [0, 1].
 from __future__ import annotations
 
 import math
+from typing import Callable
 
 
 def normalize(x: float, lo: float, hi: float) -> float:
@@ -50,11 +51,19 @@ def smooth_switch(x: float, r1: float = 0.1, r2: float = 1.0, spread: float = 1.
     float
         ``B(x)`` in ``[0, 1]``.
     """
-    ax = abs(x)
-    if ax <= r1:
-        return 1.0
-    if ax >= r2:
-        return 0.0
-    num = (x * x - r1 * r1) ** b
-    den = spread * (r2 * r2 - x * x) ** b
-    return math.exp(-num / den)
+    return switch_function(r1, r2, spread, b)(x)
+
+
+def switch_function(r1: float = 0.1, r2: float = 1.0, spread: float = 1.0, b: float = 2.0) -> Callable[[float], float]:
+    """:func:`smooth_switch` for fixed parameters, as a function of ``x`` alone (the controller calls
+    it a few times per sample): the same operations, with ``r1 * r1`` and ``r2 * r2`` computed once."""
+    r1s, r2s, exp = r1 * r1, r2 * r2, math.exp
+
+    def B(x: float) -> float:
+        ax = abs(x)
+        if ax <= r1:
+            return 1.0
+        if ax >= r2:
+            return 0.0
+        return exp(-((x * x - r1s) ** b) / (spread * (r2s - x * x) ** b))
+    return B
