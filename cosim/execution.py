@@ -220,6 +220,7 @@ class Execution:
             slot = {col: k for k, col in enumerate(r.all_columns)}
             sel = np.array([slot[c] for c in r.columns], dtype=int)
             identity = len(sel) == len(r.all_columns) and bool(np.all(sel == np.arange(len(sel))))
+            share = identity and all(getattr(o, "copies_row", False) for o in part)  # hand them flat itself
             N, h, t0, every = r.n_steps, r.h, r.start, r.rec_every
             if progress:
                 from tqdm import tqdm
@@ -234,9 +235,10 @@ class Execution:
             for n in range(N + 1):
                 t = t0 + n * h
                 if n % every == 0 or n == N:
-                    # fresh arrays each point: an observer may keep the row it was handed
+                    # fresh arrays each point (an observer may keep the row it was handed), except
+                    # for observers that copy it themselves
                     if part:
-                        row = flat.copy() if identity else flat[sel]
+                        row = flat if share else flat.copy() if identity else flat[sel]
                         for o in part:
                             o.observe(t, row)
                     if full:

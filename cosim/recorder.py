@@ -17,10 +17,13 @@ import numpy as np
 class Observer:
     """Called with the column names once, then with each row (time first), then closed.
 
-    An observer with ``wants_all = True`` sees every output, whatever ``record`` selects.
+    An observer with ``wants_all = True`` sees every output, whatever ``record`` selects. One with
+    ``copies_row = True`` copies what it needs of the row during :meth:`observe` (so it may be
+    handed the master's own array, which changes after the call); the others get a fresh array.
     """
 
     wants_all = False
+    copies_row = False
 
     def start(self, columns: Sequence[str]) -> None:
         pass
@@ -34,6 +37,8 @@ class Observer:
 
 class CsvRecorder(Observer):
     """Stream rows to ``path``; flush every ``flush_rows`` rows or ``flush_seconds`` of wall time."""
+
+    copies_row = True  # formatted at once
 
     def __init__(self, path: Path | str, flush_rows: int = 500, flush_seconds: float = 1.0):
         self.path = Path(path)
@@ -73,6 +78,8 @@ class CsvRecorder(Observer):
 
 class MemoryRecorder(Observer):
     """Keep the rows in chunks of numpy arrays; :meth:`arrays` joins them."""
+
+    copies_row = True  # written into the chunk at once
 
     def __init__(self, chunk: int = 4096):
         self.chunk = chunk

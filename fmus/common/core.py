@@ -342,7 +342,8 @@ class SlaveCore:
             if self._param_problems:
                 return
             self.initialize()
-        self._structure()
+        if self._cache_key != len(self.vars):
+            self._structure()
         before = self._good
         if before is None:
             before = self._outputs_get(self)

@@ -187,7 +187,7 @@ class GndscController(CoSimSlave):
         y = self._measurement()
         ev = c.evaluate(self.xc, y)
         self._ev, self._ev_y = ev, y  # advance uses both (doStep evaluates first if an input changed)
-        self.__dict__.update(zip(_EV_OUTPUTS, map(float, _EV_GET(ev))))  # plain attributes (core)
+        self.__dict__.update(zip(_EV_OUTPUTS, _EV_GET(ev)))  # plain attributes (core); Python floats
         head = self.xc[:c.W].tolist()
         self.x2d = head[c.X2D]
         self.x3d = head[c.X3D]
