@@ -27,7 +27,7 @@ import numpy as np
 from cosim.algorithm import Algorithm, FixedStep, Rollback, Scheme, Stepper
 from cosim.build import check_fmi_version, check_fmu_dir, default_fmu_dir, ensure_fmus
 from cosim.errors import CosimError
-from cosim.fmu import FmuSlave, Loggers, _read_md, make_slave
+from cosim.fmu import FmuSlave, Loggers, _read_md, make_slave, unzip
 from cosim.recorder import CsvRecorder, MemoryRecorder, Observer
 from cosim.settings import ResolvedRun, RunSettings
 from cosim.structure import System, load_system
@@ -174,8 +174,6 @@ class Execution:
         CosimError
             When an FMU fails or returns a non-finite output; the rows up to then are in ``out``.
         """
-        from fmpy import extract
-
         r = self.resolved
         csv = CsvRecorder(out) if out is not None else None
         mem = MemoryRecorder() if keep else None
@@ -184,6 +182,7 @@ class Execution:
         names = r.system.names()
         slaves: List[FmuSlave] = []
         unzipped: Dict[Path, str] = {}
+        owned: List[str] = []  # folders this run removes (see cosim.fmu.unzip)
         t_wall = _time.perf_counter()
         bar = None
         stats: Dict[str, object] = {}
@@ -192,7 +191,9 @@ class Execution:
                 p = self.paths[n]
                 if p not in unzipped:
                     try:
-                        unzipped[p] = extract(str(p))
+                        unzipped[p], own = unzip(p)
+                        if own:
+                            owned.append(unzipped[p])
                     except Exception as e:
                         raise CosimError(f"{n}: FMU file {p} is corrupt ({e})") from None
                 try:
@@ -264,7 +265,7 @@ class Execution:
                     pass
             for s in slaves:
                 s.close()
-            for d in unzipped.values():
+            for d in owned:
                 shutil.rmtree(d, ignore_errors=True)
         stats.update(steps=r.n_steps, h=r.h, scheme=r.scheme.value, decimations=dict(zip(names, r.decimations)))
         data = mem.arrays() if mem is not None else np.zeros((0, len(r.columns) + 1))

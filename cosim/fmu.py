@@ -3,7 +3,11 @@ seen through the :class:`cosim.algorithm.Slave` interface, the FMI loggers share
 and the model-description reader. :func:`make_slave` picks the adapter from the model description."""
 from __future__ import annotations
 
+import atexit
 import ctypes
+import os
+import shutil
+import threading
 import zipfile
 from collections import deque
 from pathlib import Path
@@ -379,6 +383,48 @@ def make_slave(name: str, path: Path, md, unzipdir: str, outputs: Sequence[str],
     v = fmi_version(md)
     cls = FmuSlave3 if v == 3 else FmuSlave
     return cls(name, path, md, unzipdir, outputs, inputs, loggers.for_version(v))
+
+
+#: (resolved FMU file, size, mtime) -> the folder it was unzipped into by this process
+_UNZIPPED: Dict[tuple, str] = {}
+_UNZIPPED_LOCK = threading.Lock()
+_UNZIPPED_MAX = 64  # more distinct files: each run unzips its own copy and removes it
+_PID = os.getpid()
+
+
+def unzip(path: Path) -> Tuple[str, bool]:
+    """The folder FMU file ``path`` is unzipped into, and whether the caller removes it after use.
+
+    A process unzips each FMU file once and shares the folder among its runs while the file stays
+    the same (size and modification time); the folders are removed when the process exits. (Each
+    run unzipping and removing its own copy cost ~15 ms of CPU and, on a slow disk, up to ~0.1 s
+    of wall time per run.)"""
+    from fmpy import extract
+
+    st = path.stat()
+    key = (str(path.resolve()), st.st_size, st.st_mtime_ns)
+    with _UNZIPPED_LOCK:
+        d = _UNZIPPED.get(key)
+    if d is not None and os.path.isdir(d):
+        return d, False
+    d = extract(str(path))
+    with _UNZIPPED_LOCK:
+        if len(_UNZIPPED) < _UNZIPPED_MAX or key in _UNZIPPED:
+            old, _UNZIPPED[key] = _UNZIPPED.get(key), d
+            if old is not None:
+                shutil.rmtree(old, ignore_errors=True)
+            return d, False
+    return d, True
+
+
+@atexit.register
+def _remove_unzipped() -> None:
+    if os.getpid() != _PID:  # a forked child leaves its parent's folders alone
+        return
+    with _UNZIPPED_LOCK:
+        for d in _UNZIPPED.values():
+            shutil.rmtree(d, ignore_errors=True)
+        _UNZIPPED.clear()
 
 
 def _read_md(path: Path, instance: str):

@@ -1,0 +1,52 @@
+"""cosim.fmu.unzip: a process unzips each FMU file once and shares the folder among its runs while
+the file is unchanged; a changed file is unzipped again; the folders go when the process exits."""
+import os
+import shutil
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+
+import cosim
+from cosim.fmu import unzip
+
+
+def test_runs_share_one_folder_per_unchanged_file(fmu_dir, tmp_path):
+    path = tmp_path / "HfvPlant.fmu"
+    shutil.copy(fmu_dir / "HfvPlant.fmu", path)
+    d1, own1 = unzip(path)
+    d2, own2 = unzip(path)
+    assert d1 == d2 and not own1 and not own2
+    assert os.path.isfile(os.path.join(d1, "modelDescription.xml"))
+    st = path.stat()
+    os.utime(path, ns=(st.st_atime_ns, st.st_mtime_ns + 1_000_000))  # the file "changed"
+    d3, _ = unzip(path)
+    assert d3 != d1 and os.path.isdir(d1)  # the old folder may still be in use: kept until exit
+    shutil.rmtree(d3)  # removed from outside: unzipped again
+    d4, _ = unzip(path)
+    assert d4 != d3 and os.path.isfile(os.path.join(d4, "modelDescription.xml"))
+
+
+def test_two_runs_in_one_process_give_the_same_result_and_keep_the_folders(fmu_dir):
+    """A run no longer removes the shared folders: a second run (the same instances' files) gives the
+    same numbers bit for bit."""
+    a = cosim.run(stop=0.5, fmu_dir=str(fmu_dir))
+    b = cosim.run(stop=0.5, fmu_dir=str(fmu_dir))
+    assert np.array_equal(a.data, b.data)
+    d, _ = unzip(fmu_dir / "GndscController.fmu")
+    assert os.path.isdir(d)
+
+
+def test_the_folders_are_removed_when_the_process_exits(fmu_dir):
+    code = textwrap.dedent(f"""
+        import cosim
+        from cosim.fmu import _UNZIPPED
+        cosim.run(stop=0.1, fmu_dir={str(fmu_dir)!r})
+        print("\\n".join(map(str, _UNZIPPED.values())))
+    """)
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-2000:]
+    folders = [line for line in p.stdout.splitlines() if line.strip()]
+    assert len(folders) == 3
+    assert not any(os.path.exists(f) for f in folders)
