@@ -3,7 +3,6 @@ seen through the :class:`cosim.algorithm.Slave` interface, the FMI loggers share
 and the model-description reader. :func:`make_slave` picks the adapter from the model description."""
 from __future__ import annotations
 
-import atexit
 import ctypes
 import os
 import shutil
@@ -385,46 +384,54 @@ def make_slave(name: str, path: Path, md, unzipdir: str, outputs: Sequence[str],
     return cls(name, path, md, unzipdir, outputs, inputs, loggers.for_version(v))
 
 
-#: (resolved FMU file, size, mtime) -> the folder it was unzipped into by this process
-_UNZIPPED: Dict[tuple, str] = {}
+#: (resolved FMU file, size, mtime) -> (the folder it was unzipped into, the pid that unzipped it)
+_UNZIPPED: Dict[tuple, Tuple[str, int]] = {}
 _UNZIPPED_LOCK = threading.Lock()
 _UNZIPPED_MAX = 64  # more distinct files: each run unzips its own copy and removes it
-_PID = os.getpid()
+_CLEANUP_PIDS: set = set()  # processes that registered their clean-up
 
 
 def unzip(path: Path) -> Tuple[str, bool]:
     """The folder FMU file ``path`` is unzipped into, and whether the caller removes it after use.
 
     A process unzips each FMU file once and shares the folder among its runs while the file stays
-    the same (size and modification time); the folders are removed when the process exits. (Each
-    run unzipping and removing its own copy cost ~15 ms of CPU and, on a slow disk, up to ~0.1 s
-    of wall time per run.)"""
+    the same (size and modification time); each process removes the folders it unzipped when it
+    exits (a forked child may use its parent's, and removes only its own). (Each run unzipping and
+    removing its own copy cost ~15 ms of CPU and, on a slow disk, up to ~0.1 s of wall time per run.)"""
     from fmpy import extract
 
     st = path.stat()
     key = (str(path.resolve()), st.st_size, st.st_mtime_ns)
     with _UNZIPPED_LOCK:
-        d = _UNZIPPED.get(key)
-    if d is not None and os.path.isdir(d):
-        return d, False
+        hit = _UNZIPPED.get(key)
+    if hit is not None and os.path.isdir(hit[0]):
+        return hit[0], False
     d = extract(str(path))
+    pid = os.getpid()
     with _UNZIPPED_LOCK:
+        hit = _UNZIPPED.get(key)
+        if hit is not None and os.path.isdir(hit[0]):  # another thread was first: use its folder
+            shutil.rmtree(d, ignore_errors=True)
+            return hit[0], False
         if len(_UNZIPPED) < _UNZIPPED_MAX or key in _UNZIPPED:
-            old, _UNZIPPED[key] = _UNZIPPED.get(key), d
-            if old is not None:
-                shutil.rmtree(old, ignore_errors=True)
+            _UNZIPPED[key] = (d, pid)
+            if pid not in _CLEANUP_PIDS:
+                _CLEANUP_PIDS.add(pid)
+                # runs at interpreter exit and at the end of a multiprocessing child (which skips atexit)
+                from multiprocessing.util import Finalize
+                Finalize(None, _remove_unzipped, exitpriority=0)
             return d, False
     return d, True
 
 
-@atexit.register
 def _remove_unzipped() -> None:
-    if os.getpid() != _PID:  # a forked child leaves its parent's folders alone
-        return
+    """Remove the folders this process unzipped (those of a parent it was forked from stay)."""
+    pid = os.getpid()
     with _UNZIPPED_LOCK:
-        for d in _UNZIPPED.values():
-            shutil.rmtree(d, ignore_errors=True)
-        _UNZIPPED.clear()
+        for key, (d, owner) in list(_UNZIPPED.items()):
+            if owner == pid:
+                shutil.rmtree(d, ignore_errors=True)
+                del _UNZIPPED[key]
 
 
 def _read_md(path: Path, instance: str):

@@ -5,6 +5,8 @@ import shutil
 import subprocess
 import sys
 import textwrap
+import threading
+import multiprocessing as mp
 
 import numpy as np
 
@@ -43,10 +45,48 @@ def test_the_folders_are_removed_when_the_process_exits(fmu_dir):
         import cosim
         from cosim.fmu import _UNZIPPED
         cosim.run(stop=0.1, fmu_dir={str(fmu_dir)!r})
-        print("\\n".join(map(str, _UNZIPPED.values())))
+        print("\\n".join(str(d) for d, _ in _UNZIPPED.values()))
     """)
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr[-2000:]
     folders = [line for line in p.stdout.splitlines() if line.strip()]
     assert len(folders) == 3
     assert not any(os.path.exists(f) for f in folders)
+
+
+def _child_unzips(shared, own, q):
+    q.put((unzip(shared)[0], unzip(own)[0]))
+
+
+def test_a_forked_child_uses_its_parents_folders_and_removes_only_its_own(fmu_dir, tmp_path):
+    shared, own = tmp_path / "HfvPlant.fmu", tmp_path / "VelocityPid.fmu"
+    shutil.copy(fmu_dir / "HfvPlant.fmu", shared)
+    shutil.copy(fmu_dir / "VelocityPid.fmu", own)
+    d_parent, _ = unzip(shared)
+    ctx = mp.get_context("fork")
+    q = ctx.Queue()
+    child = ctx.Process(target=_child_unzips, args=(shared, own, q))
+    child.start()
+    d_shared, d_own = q.get(timeout=120)
+    child.join(timeout=120)
+    assert child.exitcode == 0
+    assert d_shared == d_parent and os.path.isdir(d_parent)  # the parent's, still there
+    assert not os.path.exists(d_own)  # the child's own, removed when it ended
+
+
+def test_threads_unzipping_one_file_at_once_share_one_folder_that_stays(fmu_dir, tmp_path):
+    path = tmp_path / "VelocityPid.fmu"
+    shutil.copy(fmu_dir / "VelocityPid.fmu", path)
+    got, barrier = [], threading.Barrier(4)
+
+    def work():
+        barrier.wait()
+        got.append(unzip(path))
+
+    threads = [threading.Thread(target=work) for _ in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len({d for d, _ in got}) == 1 and not any(own for _, own in got)
+    assert os.path.isfile(os.path.join(got[0][0], "modelDescription.xml"))
