@@ -8,6 +8,8 @@ nominal 100 s closed loop (indirect design, switching on, h_c = 87000 ft, V_c = 
 
 (a)  the project's fmpy master, ``cosim.run`` (dependency-ordered exchange, every output recorded
      in memory); when the master is not importable, a plain fmpy loop stands in and is labelled so;
+(a csv) the same run writing the CSV of the default columns (``hfv-cosim run``'s output, to a
+     temporary file), as the performance issue defines (a);
 (a0) a minimal loop over the same FMUs loaded by fmpy, calling the C functions directly
      (preallocated ctypes buffers, one getReal/setReal per FMU and link group and step, dependency
      order, three columns recorded): what the FMI coupling alone costs, the master's own floor;
@@ -108,6 +110,17 @@ def master_available() -> bool:
 def run_master(fmu_dir: Path, H: float, stop: float) -> dict:
     from cosim import execution
     res = execution.run(fmu_dir=fmu_dir, step=H, stop=stop, build=False, keep=True)
+    return {"time": res.time, "h": res["plant.h"], "V": res["plant.V"], "delta_e": res["gndsc.delta_e"]}
+
+
+def run_master_csv(fmu_dir: Path, H: float, stop: float) -> dict:
+    from cosim import execution
+    fd, name = tempfile.mkstemp(prefix="hfv-bench-", suffix=".csv")
+    os.close(fd)
+    try:
+        res = execution.run(fmu_dir=fmu_dir, step=H, stop=stop, build=False, keep=True, out=name)
+    finally:
+        os.unlink(name)
     return {"time": res.time, "h": res["plant.h"], "V": res["plant.V"], "delta_e": res["gndsc.delta_e"]}
 
 
@@ -421,6 +434,8 @@ def main(argv=None) -> int:
     ap.add_argument("--stop", type=float, default=STOP, help="simulated time [s] (default 100)")
     ap.add_argument("--no-libcosim", action="store_true", help="skip case (c)")
     ap.add_argument("--no-ecos", action="store_true", help="skip case (e)")
+    ap.add_argument("--cases", default=None,
+                    help="run only these cases, comma separated (a and b always run), e.g. acsv")
     ap.add_argument("--profile", action="store_true",
                     help="only print the per-step split of (a) (master, FMI calls, each FMU class, maths) and exit")
     ap.add_argument("--json", default=str(ROOT / "benchmarks" / "results.json"), help="results file")
@@ -445,12 +460,19 @@ def main(argv=None) -> int:
     have_master = master_available()
     cases = [("a", "fmpy master (cosim.run)" if have_master else "plain fmpy loop (no master yet)",
               run_master if have_master else run_plain),
+             ("acsv", "fmpy master, CSV written", run_master_csv),
              ("a0", "minimal loop, raw FMI calls", run_plain),
              ("b", "in process, no FMI", run_inprocess)]
     if not args.no_libcosim:
         cases.append(("c", "libcosim", run_libcosim))
     if not args.no_ecos and ecos_available():
         cases.append(("e", "Ecos (ecospy)", run_ecos))
+    if args.cases:
+        want = set(args.cases.split(",")) | {"a", "b"}  # the ratios need them
+        unknown = want - {k for k, _, _ in cases} - {"c", "e"}
+        if unknown:
+            ap.error(f"--cases: unknown case(s) {', '.join(sorted(unknown))} (expected a, acsv, a0, b, c, e)")
+        cases = [c for c in cases if c[0] in want]
 
     info = machine()
     print(f"machine: {info['cpu']}, {info['nproc']} cores, Python {info['python']}, "
@@ -475,7 +497,11 @@ def main(argv=None) -> int:
                 print(f"  H = {H * 1e3:g} ms  ({key}) {label}: median {m['median_s']:.3f} s", flush=True)
             a, b = row["cases"]["a"], row["cases"]["b"]
             row["ratio_a_b"] = a["median_s"] / b["median_s"]
-            row["ratio_a0_b"] = row["cases"]["a0"]["median_s"] / b["median_s"]
+            if "a0" in row["cases"]:
+                row["ratio_a0_b"] = row["cases"]["a0"]["median_s"] / b["median_s"]
+                row["a0_vs_b"] = diff(outs["a0"], outs["b"])
+            if "acsv" in row["cases"]:
+                row["acsv_vs_b"] = diff(outs["acsv"], outs["b"])
             if "c" in row["cases"]:
                 row["ratio_a_c"] = a["median_s"] / row["cases"]["c"]["median_s"]
                 row["final_c_vs_a"] = {k: float(outs["c"][k][-1] - outs["a"][k][-1]) for k in ("h", "V", "delta_e")}
@@ -483,7 +509,6 @@ def main(argv=None) -> int:
                 row["ratio_a_e"] = a["median_s"] / row["cases"]["e"]["median_s"]
                 row["final_e_vs_a"] = {k: float(outs["e"][k][-1] - outs["a"][k][-1]) for k in ("h", "V", "delta_e")}
             row["a_vs_b"] = diff(outs["a"], outs["b"])
-            row["a0_vs_b"] = diff(outs["a0"], outs["b"])
             results["runs"].append(row)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -496,9 +521,11 @@ def main(argv=None) -> int:
     for row in results["runs"]:
         for key, m in row["cases"].items():
             heap = "-" if m["heap_peak_mb"] is None else f"{m['heap_peak_mb']:.1f}"
-            print(f"{row['H'] * 1e3:>4g}ms  ({key:<2}) {m['label']:<32} {m['median_s']:>9.3f} {m['min_s']:>8.3f} "
+            print(f"{row['H'] * 1e3:>4g}ms  ({key:<4}) {m['label']:<30} {m['median_s']:>9.3f} {m['min_s']:>8.3f} "
                   f"{m['cpu_median_s']:>7.3f} {m['rtf']:>9.1f}x {heap:>8} {m['maxrss_mb']:>7.0f}")
-        extra = f"  ratio (a)/(b) = {row['ratio_a_b']:.2f}   (a0)/(b) = {row['ratio_a0_b']:.2f}"
+        extra = f"  ratio (a)/(b) = {row['ratio_a_b']:.2f}"
+        if "ratio_a0_b" in row:
+            extra += f"   (a0)/(b) = {row['ratio_a0_b']:.2f}"
         if "ratio_a_c" in row:
             extra += f"   (a)/(c) = {row['ratio_a_c']:.2f}"
         if "ratio_a_e" in row:
@@ -507,6 +534,9 @@ def main(argv=None) -> int:
         d = row["a_vs_b"]
         print("  (a) vs (b) max |diff|: " + ", ".join(f"{k} {d[k]['max_abs']:.3g} (rel {d[k]['max_rel']:.2g})"
                                                for k in ("h", "V", "delta_e")))
+        if "acsv_vs_b" in row:
+            d = row["acsv_vs_b"]
+            print("  (a csv) vs (b) max |diff|: " + ", ".join(f"{k} {d[k]['max_abs']:.3g}" for k in ("h", "V", "delta_e")))
         if "final_c_vs_a" in row:
             print("  (c) - (a) at t = stop (Jacobi exchange in libcosim): "
                   + ", ".join(f"{k} {v:.3g}" for k, v in row["final_c_vs_a"].items()))
