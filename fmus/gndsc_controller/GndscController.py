@@ -76,7 +76,7 @@ PARAMETERS = {
     "Phi_bound": ("1", "largest Phi assumed in the thrust part of f_3U", NONNEGATIVE),
     # beyond the paper: every option off by default; variant = 1 switches on the set
     "variant": (None, "0: the paper's laws (with the options below, each off by default); 1: the "
-                "practical set of the design (the options below, and ind_k1 or dir_k3, then take the values of "
+                "practical set of the design (the options below, and ind_Gamma_f, kh, ki or dir_k3, then take the values of "
                 "gndsc.PRACTICAL)", Bound(0, 1)),
     "bl_tau": ("s", "boundary layer of the robust terms: linear gain 1/bl_tau inside it (0: off)", NONNEGATIVE),
     "bl_tau1": ("s", "boundary layer of the step-1 robust term alone: linear gain 1/bl_tau1 (0: bl_tau)",

@@ -152,24 +152,30 @@ class GndscParams:
 
 #: The practical set (``variant = 1``) per design; beyond the paper, see README "Practical variant".
 PRACTICAL = {
-    # ind_k1 2 -> 1.25: x2c has a gain k1/g1 of about 15 rad per rad of flight-path error, which
-    # turns the x2c band into a relay; the step-1 robust term gets its own wide layer (bl_tau1 = 1 s,
-    # linear gain 1 /s) while step 3 gets a stiff one (bl_tau = 0.05 s, gain 20 /s): outside the
-    # windows (NN off) the pitch-rate loop must hold the unstable airframe without a trim term, and
-    # a soft step-3 layer let q lag x3c by 0.04-0.07 rad/s, so alpha ran past the protection
+    # the step-1 robust term gets its own wide layer (bl_tau1 = 1 s, linear gain 1 /s) while step 3
+    # gets a stiff one (bl_tau = 0.05 s, gain 20 /s): outside the windows (NN off) the pitch-rate loop
+    # must hold the unstable airframe without a trim term, and a soft step-3 layer let q lag x3c by
+    # 0.04-0.07 rad/s, so alpha ran past the protection
     # alpha protection at 0.10 rad and the band top at 0.11 rad both sit below the 0.119 rad that full
     # elevator trims at Phi = 1, so that either one moved by +20 % is still caught by the other;
     # int_hold: the integral of (7) holds while the band or a cap acts (else it winds up in the
     # pull-out and the altitude overshoots); band bottom -0.015 rad: with 0 (alpha command >= 0) a
     # climbing start (gamma0 = +0.04) could not push over in time (e_h(60 s) = -88 ft)
-    INDIRECT: dict(bl_tau=0.05, bl_tau1=1.0, gamma_d_max=0.02, x2c_band_lo=-0.015, x2c_band_hi=0.11,
-                   x3c_max=0.12, de_limits=True, ind_k1=1.25, alpha_max=0.10, k_alpha=1.0, int_hold=True),
+    # ind_Gamma_f 2 -> 0.5: with the paper's rate the step-1 weights, which carry the trim alpha,
+    # overshoot it in the first seconds (x2c 0.113 rad, alpha 0.105 rad on the nominal case): most of
+    # the elevator's total variation; kh 0.5 -> 0.75, ki 0.1 -> 0.15 /s^2: the capture after a
+    # pull-out (a lightly damped altitude loop left tens of ft at 60 s); ind_k1 stays the paper's 2
+    INDIRECT: dict(bl_tau=0.05, bl_tau1=1.0, gamma_d_max=0.025, x2c_band_lo=-0.015, x2c_band_hi=0.11,
+                   x3c_max=0.12, de_limits=True, alpha_max=0.10, k_alpha=1.0, int_hold=True,
+                   ind_Gamma_f=0.5, kh=0.75, ki=0.15),
     # the direct design's x2c carries no trim alpha (x2 settles about 0.05 rad above x2d): band
     # offset; dir_k3 5 -> 20: outside the windows its delta_e has no trim term (NN off, vartheta3
     # near 0), so the pitch-rate loop must hold the unstable airframe by its own gain
     # alpha protection (0.09 rad, 2 /s, below the 0.119 rad full elevator trims at Phi = 1): the band on
-    # x2c does not bound alpha in the direct design (x2t does not settle at 0)
-    DIRECT: dict(bl_tau=0.1, gamma_d_max=0.022, x2c_band_lo=-0.07, x2c_band_hi=0.065, x3c_max=0.1,
+    # x2c does not bound alpha in the direct design (x2t does not settle at 0); gamma_d_max 0.033 rad:
+    # the climb back after a deep pull-out (gamma0 = -0.08 loses up to 9,800 ft with alpha_max - 20 %)
+    # must end within the 90 s (0.022 rad missed it by 13-42 ft)
+    DIRECT: dict(bl_tau=0.1, gamma_d_max=0.033, x2c_band_lo=-0.07, x2c_band_hi=0.065, x3c_max=0.1,
                  de_limits=True, dir_k3=20.0, alpha_max=0.09, k_alpha=2.0, int_hold=True),
 }
 
