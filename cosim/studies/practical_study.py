@@ -13,9 +13,10 @@ Targets: nominal 100 s: |delta_e| <= 30 deg throughout, |e_h(T)| <= 0.1 ft,
 
 Beside the target table: the total variation of delta_e on the nominal case over the paper's direct
 design's (aim <= 3x); the robustness runs, every target case with one band or cap of the design's set
-(:data:`MOVED`) moved by -20 % and +20 % (:func:`moved_options`); and a scan of the alpha-protection
+(:data:`MOVED`) moved by -20 % and +20 % (:func:`moved_options`); a scan of the alpha-protection
 level with the x2c band top opened (:data:`ALPHA_SCAN`), which shows the window of levels that meet the
-recovery targets. :func:`run_inprocess` is the same practical run on the in-process maths, for fast
+recovery targets; and a scan of the altitude-loop gains kh, ki of (7) of the indirect set with its
+alpha protection lowered by 20 % (:data:`KH_SCAN`), the setting that missed with the gains of round 2. :func:`run_inprocess` is the same practical run on the in-process maths, for fast
 searches and the cheap +-20 % test.
 
 :func:`pitch_rate_bound` is the physical bound: the largest nose-up q0 from which the plant alone,
@@ -74,6 +75,8 @@ MOVED = ("bl_tau", "bl_tau1", "gamma_d_max", "x2c_band", "x3c_max", "alpha_max")
 #: alpha ceiling scan: alpha_max [rad] with the x2c band top opened (0.3 rad), on the recovery cases it binds
 ALPHA_SCAN = tuple(round(0.07 + 0.005 * i, 3) for i in range(12))
 SCAN_CASES = (RECOVERY[0], RECOVERY[1], RECOVERY[2], LONG[1])
+#: altitude-loop scan (indirect): (kh [1/s], ki [1/s^2]) of (7), alpha_max x 0.8, on SCAN_CASES
+KH_SCAN = tuple((kh, ki) for kh in (0.5, 0.6, 0.75, 0.9) for ki in (0.1, 0.15, 0.2))
 
 
 def run_one(case: Case, design: str, variant: str, step: float = 0.01, fmu_dir=None,
@@ -352,6 +355,28 @@ def scan_options(design: str, alpha_max: float) -> Dict[str, object]:
     return {**PRACTICAL_OPTIONS(design), "alpha_max": alpha_max, "x2c_band_hi": 0.3}
 
 
+def kh_options(kh: float, ki: float) -> Dict[str, object]:
+    """The indirect practical set with the altitude-loop gains of (7) at ``kh``, ``ki`` and the alpha
+    protection lowered by 20 %."""
+    o = PRACTICAL_OPTIONS("indirect")
+    return {**o, "kh": kh, "ki": ki, "alpha_max": 0.8 * o["alpha_max"]}
+
+
+def kh_table(rk) -> List[str]:
+    """The altitude-loop scan: per (kh, ki), each case's final e_h."""
+    out = ["| kh [1/s] | ki [1/s^2] | " + " | ".join(c.name for c in SCAN_CASES) + " |",
+           "|---|---|" + "---|" * len(SCAN_CASES)]
+    for kh, ki in KH_SCAN:
+        cells = []
+        for c in SCAN_CASES:
+            r = next((r for r in rk if (r["kh"], r["ki"], r["case"]) == (kh, ki, c.name)), None)
+            cells.append("" if r is None else "**tumbles**" if not r["bounded"] else
+                         f"{'meets' if r['target'] else '**misses**'}: e_h {format_cell(r['e_h'], 1)} ft")
+        if any(cells):
+            out.append(f"| {kh:g} | {ki:g} | " + " | ".join(cells) + " |")
+    return out + [""]
+
+
 def scan_table(rs) -> List[str]:
     """The alpha-ceiling scan: per design and protection level, each case's final e_h and peak alpha."""
     out = ["| design | alpha_max [rad] | " + " | ".join(c.name for c in SCAN_CASES) + " |",
@@ -459,13 +484,14 @@ def main(argv=None) -> int:
         rows = [r for r in all_rows if r["step"] == 0.01 and not r.get("moved")]
         r20 = [r for r in all_rows if r["step"] == 0.02]
         rr = [r for r in all_rows if r.get("moved")]
-        rows = [r for r in rows if r.get("scan", "") == ""]
+        rows = [r for r in rows if r.get("scan", "") == "" and r.get("kh_scan", "") == ""]
         rs = [r for r in all_rows if r.get("scan", "") != ""]
+        rk = [r for r in all_rows if r.get("kh_scan", "") != ""]
     else:
         cases10 = [NOMINAL] + RECOVERY + ([] if a.quick else LONG)
         todo = [(c, d, v, 0.01, a.fmus, None) for c in cases10 for d in DESIGNS for v in VARIANTS]
         rows = run_jobs(todo, a.jobs)
-        all_rows, r20, rr, rs = list(rows), [], [], []
+        all_rows, r20, rr, rs, rk = list(rows), [], [], [], []
         if not a.quick:
             todo = [(c, d, "practical", 0.02, a.fmus, None) for c in [NOMINAL] + RECOVERY for d in DESIGNS]
             r20 = run_jobs(todo, a.jobs)
@@ -486,7 +512,12 @@ def main(argv=None) -> int:
             rs = run_jobs(todo, a.jobs)
             for r, (_, d, _, _, _, o) in zip(rs, todo):
                 r["scan"] = o["alpha_max"]
-            all_rows += r20 + rr + rs
+            todo = [(c, "indirect", "practical", 0.01, a.fmus, kh_options(kh, ki)) for kh, ki in KH_SCAN
+                    for c in SCAN_CASES]
+            rk = run_jobs(todo, a.jobs)
+            for r, (kh, ki) in zip(rk, [g for g in KH_SCAN for _ in SCAN_CASES]):
+                r["kh_scan"], r["kh"], r["ki"] = True, kh, ki
+            all_rows += r20 + rr + rs + rk
     md += table(rows, "H = 10 ms")
     tv = tv_table(rows)
     if tv:
@@ -502,9 +533,14 @@ def main(argv=None) -> int:
     if rs:
         md += ["#### The alpha ceiling: protection level alpha_max scanned, x2c band top opened to 0.3 rad (H = 10 ms)", "",
                "Each cell: the case's target (bounded, windows re-entered, |e_h(T)| <= 5 ft) and the peak alpha. "
-               "Below the window the pull-out is too slow for the final-error target; above it alpha passes the "
-               "largest alpha full nose-down elevator trims (0.119 rad at Phi = 1.0) and the vehicle tumbles.", ""]
+               "The largest alpha full nose-down elevator trims is 0.119 rad at Phi = 1.0.", ""]
         md += scan_table(rs)
+    if rk:
+        md += ["#### Altitude-loop gains of (7), indirect set with alpha_max x 0.8 (H = 10 ms)", "",
+               "kh, ki of (7) scanned (the paper's: 0.5, 0.1; the set's: "
+               f"{PRACTICAL_OPTIONS('indirect')['kh']:g}, {PRACTICAL_OPTIONS('indirect')['ki']:g}) with the alpha "
+               "protection lowered by 20 %. Each cell: the case's target and the final e_h.", ""]
+        md += kh_table(rk)
     if a.from_csv:
         (out / "practical_study.md").write_text("\n".join(md) + "\n", encoding="utf-8")
         print("\n".join(md))

@@ -183,18 +183,11 @@ def _moved(design):
     return [(m, f) for m in MOVED if m == "x2c_band" or PRACTICAL_OPTIONS(design).get(m) for f in (0.8, 1.2)]
 
 
-#: the moved sets that miss on the combined case (docs/results.md, 'Paper laws vs practical variant')
-_FRAGILE = {("indirect", "x2c_band", 0.8): "measured: bounded, windows re-entered, |e_h(60 s)| = 10.2 ft > 5 ft "
-            "(band top 0.088 rad: the pull-out from the dive is slower)"}
-
-
 def _moved_params():
     out = []
     for d in ("indirect", "direct"):
         for m, f in [("none", 1.0)] + _moved(d):
-            why = _FRAGILE.get((d, m, f))
-            marks = [pytest.mark.xfail(strict=True, reason=why)] if why else []
-            out.append(pytest.param(d, m, f, marks=marks, id=f"{d}-{m}-{f:g}"))
+            out.append(pytest.param(d, m, f, id=f"{d}-{m}-{f:g}"))
     return out
 
 
@@ -215,6 +208,40 @@ def test_combined_case_with_each_band_and_cap_moved_20_percent(design, moved, fa
     assert r["bounded"] and math.isfinite(r["t_re"]), r
     assert r["peak_de_deg"] <= math.degrees(LIM) + 1e-9, r
     assert abs(r["e_h"]) <= 5.0, r
+
+
+#: the moved runs that missed their target with the round-2 sets (docs/results.md, round 2: final
+#: |e_h| 6.5-41.7 ft): case index into RECOVERY + LONG, design, band or cap, factor
+_ROUND2_MISSES = [(1, "indirect", "x2c_band", 0.8), (0, "indirect", "alpha_max", 0.8),
+                  (1, "indirect", "alpha_max", 0.8), (4, "indirect", "alpha_max", 0.8),
+                  (6, "direct", "gamma_d_max", 0.8), (1, "direct", "alpha_max", 0.8),
+                  (6, "direct", "alpha_max", 0.8)]
+
+
+@pytest.mark.parametrize("which,design,moved,factor", _ROUND2_MISSES)
+def test_round2_misses_meet_their_target(which, design, moved, factor):
+    """Issue 15, 'not fragile': the moved runs that missed with the round-2 sets meet their target
+    (recovery 60 s or gamma0 = -0.08 90 s: bounded, |e_h(T)| <= 5 ft; recovery: windows re-entered)."""
+    from cosim.studies.practical_study import LONG, RECOVERY, moved_options, run_inprocess
+
+    case = (RECOVERY + LONG)[which]
+    r = run_inprocess(case, design, moved_options(design, moved, factor))
+    assert r["target"] and r["bounded"] and abs(r["e_h"]) <= 5.0, r
+
+
+@pytest.mark.parametrize("design", ["indirect", "direct"])
+def test_nominal_elevator_activity_within_3x_paper_direct(design):
+    """Issue 15: total variation of delta_e on the nominal 100 s at most 3x the paper's direct design
+    (in-process; the paper's direct design stays within +-30 deg there, so the plant's limits do not
+    act on it), with the nominal targets (|delta_e| <= 30 deg, |e_h| <= 0.1 ft, |e_V| <= 0.5 ft/s)."""
+    from cosim.studies.inprocess import simulate, with_params
+    from cosim.studies.practical_study import NOMINAL, PRACTICAL_OPTIONS, run_inprocess
+
+    ref = simulate(H=0.01, stop=100.0, gndsc=with_params(design=DIRECT))["delta_e"]
+    assert np.max(np.abs(ref)) < DE_MAX
+    r = run_inprocess(NOMINAL, design, PRACTICAL_OPTIONS(design))
+    assert r["target"], r
+    assert r["tv_de"] <= 3.0 * float(np.sum(np.abs(np.diff(ref)))), r
 
 
 def test_inprocess_path_equals_the_fmus(fmu_dir):
