@@ -174,7 +174,7 @@ PRACTICAL = {
     # alpha protection (0.09 rad, 2 /s, below the 0.119 rad full elevator trims at Phi = 1): the band on
     # x2c does not bound alpha in the direct design (x2t does not settle at 0); gamma_d_max 0.033 rad:
     # the climb back after a deep pull-out (gamma0 = -0.08 loses up to 9,800 ft with alpha_max - 20 %)
-    # must end within the 90 s (0.022 rad missed it by 13-42 ft)
+    # must end within the 90 s (round 2, 0.022 rad: missed by 21-42 ft)
     DIRECT: dict(bl_tau=0.1, gamma_d_max=0.033, x2c_band_lo=-0.07, x2c_band_hi=0.065, x3c_max=0.1,
                  de_limits=True, dir_k3=20.0, alpha_max=0.09, k_alpha=2.0, int_hold=True),
 }
