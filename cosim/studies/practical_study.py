@@ -16,8 +16,9 @@ design's (aim <= 3x); the robustness runs, every target case with one band or ca
 (:data:`MOVED`) moved by -20 % and +20 % (:func:`moved_options`); a scan of the alpha-protection
 level with the x2c band top opened (:data:`ALPHA_SCAN`), which shows the window of levels that meet the
 recovery targets; and a scan of the altitude-loop gains kh, ki of (7) of the indirect set with its
-alpha protection lowered by 20 % (:data:`KH_SCAN`), the setting that missed with the gains of round 2. :func:`run_inprocess` is the same practical run on the in-process maths, for fast
-searches and the cheap +-20 % test.
+alpha protection lowered by 20 % (:data:`KH_SCAN`), the setting that missed with the gains of round 2.
+:func:`run_inprocess` is the same practical run on the in-process maths, for fast searches and the
+cheap +-20 % test.
 
 :func:`pitch_rate_bound` is the physical bound: the largest nose-up q0 from which the plant alone,
 with the elevator held at full nose-down from t = 0, brings q back below 0 before alpha leaves the
