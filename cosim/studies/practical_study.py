@@ -13,7 +13,7 @@ Targets: nominal 100 s: |delta_e| <= 30 deg throughout, |e_h(T)| <= 0.1 ft,
 
 Beside the target table: the total variation of delta_e on the nominal case over the paper's direct
 design's (aim <= 3x); the robustness runs, every target case with one band or cap of the design's set
-(:data:`MOVED`) moved by -20 % and +20 % (:func:`moved_options`); a scan of the alpha-protection
+(:data:`MOVED`, the PID's cap on Phi included) moved by -20 % and +20 % (:func:`moved_options`); a scan of the alpha-protection
 level with the x2c band top opened (:data:`ALPHA_SCAN`), which shows the window of levels that meet the
 recovery targets; and a scan of the altitude-loop gains kh, ki of (7) of the indirect set with its
 alpha protection lowered by 20 % (:data:`KH_SCAN`), the setting that missed with the gains of round 2.
@@ -41,6 +41,7 @@ from typing import Dict, List, Optional
 import numpy as np
 
 from cosim.studies.global_claim import format_cell
+from cosim.studies.scenario import PRACTICAL_SETTINGS
 
 DEG = math.pi / 180.0
 THETA0 = 3.5 * DEG
@@ -71,8 +72,9 @@ RECOVERY = [Case("gamma0 = -0.024", -0.024), Case("gamma0 = -0.04", -0.04),
 LONG = [Case("gamma0 = -0.05", -0.05, stop=90.0, kind="long"), Case("gamma0 = -0.08", -0.08, stop=90.0, kind="long")]
 DESIGNS = {"indirect": 1, "direct": 2}
 VARIANTS = ("paper", "practical")
-#: the bands and caps moved by +-20 % in the robustness runs
-MOVED = ("bl_tau", "bl_tau1", "gamma_d_max", "x2c_band", "x3c_max", "alpha_max")
+#: the bands and caps moved by +-20 % in the robustness runs (Phi_max: the PID's cap on Phi, 1.0 in the set)
+MOVED = ("bl_tau", "bl_tau1", "gamma_d_max", "x2c_band", "x3c_max", "alpha_max", "Phi_max")
+PHI_MAX = PRACTICAL_SETTINGS["pid.Phi_max"]
 #: alpha ceiling scan: alpha_max [rad] with the x2c band top opened (0.3 rad), on the recovery cases it binds
 ALPHA_SCAN = tuple(round(0.07 + 0.005 * i, 3) for i in range(12))
 SCAN_CASES = (RECOVERY[0], RECOVERY[1], RECOVERY[2], LONG[1])
@@ -90,8 +92,10 @@ def run_one(case: Case, design: str, variant: str, step: float = 0.01, fmu_dir=N
     settings = {"gndsc.design": DESIGNS[design], "plant.limits": True, **case.settings()}
     practical = variant == "practical"
     if options:  # explicit options: variant 0 with the options set one by one (robustness runs)
+        options = dict(options)
+        Phi_max = options.pop("Phi_max", PHI_MAX)
         settings.update({f"gndsc.{k}": v for k, v in options.items()})
-        settings.update({"pid.limits": True, "pid.Phi_max": 1.0})
+        settings.update({"pid.limits": True, "pid.Phi_max": Phi_max})
         practical = False
     rec = MemoryRecorder()
     rec.wants_all = True
@@ -148,15 +152,18 @@ def _judge(case: Case, step: float, t, cols: Dict[str, np.ndarray], finite: bool
 def run_inprocess(case: Case, design: str, options: Dict[str, object], step: float = 0.01) -> Dict[str, object]:
     """The practical run of :func:`run_one` on the in-process maths (:mod:`cosim.studies.inprocess`,
     no FMI; the master reproduces it to rounding): variant 0 with ``options`` set, PID limited to
-    Phi <= 1.0 with anti-windup. The plant's actuator limits are not needed there: the options clip
-    delta_e to +-0.5236 rad inside the controller and the PID keeps Phi in [0, 1.0]. For fast searches
-    and the cheap +-20 % test; the row has the keys of :func:`run_one` that the targets use."""
+    Phi <= ``options["Phi_max"]`` (default 1.0) with anti-windup. The plant's actuator limits are not
+    needed there: the options clip delta_e to +-0.5236 rad inside the controller and the PID keeps Phi
+    in [0, Phi_max]. For fast searches and the cheap +-20 % test; the row has the keys of
+    :func:`run_one` that the targets use."""
     from cosim.studies.inprocess import simulate, with_params
     from fmus.velocity_pid.pid import PidGains
 
+    options = dict(options)
+    Phi_max = options.pop("Phi_max", PHI_MAX)
     g = with_params(design=DESIGNS[design], **options)
     x0 = (7850.0, case_h0(), case.theta0 - case.gamma0, case.gamma0, case.q0)
-    o = simulate(H=step, stop=case.stop, gndsc=g, x0=x0, pid=PidGains(limits=True, Phi_max=1.0))
+    o = simulate(H=step, stop=case.stop, gndsc=g, x0=x0, pid=PidGains(limits=True, Phi_max=Phi_max))
     finite = all(np.all(np.isfinite(v)) for v in o.values())
     return dict(case=case.name, design=design, **_judge(case, step, o["time"], o, finite))
 
@@ -176,7 +183,9 @@ def moved_options(design: str, name: str, factor: float) -> Dict[str, object]:
     from fmus.gndsc_controller.gndsc import PRACTICAL
 
     o = dict(PRACTICAL[DESIGNS[design]])
-    if name == "x2c_band":  # the band scaled about its centre-independent ends: both ends times factor
+    if name == "Phi_max":  # the PID's cap (a setting of the set, not a controller option)
+        o["Phi_max"] = PHI_MAX * factor
+    elif name == "x2c_band":  # the band scaled about its centre-independent ends: both ends times factor
         o["x2c_band_lo"] *= factor
         o["x2c_band_hi"] *= factor
     else:
@@ -499,7 +508,7 @@ def main(argv=None) -> int:
             todo, tags = [], []
             for d in DESIGNS:
                 for m in MOVED:
-                    if m != "x2c_band" and not PRACTICAL_OPTIONS(d).get(m):
+                    if m not in ("x2c_band", "Phi_max") and not PRACTICAL_OPTIONS(d).get(m):
                         continue  # not in this design's set
                     for f in (0.8, 1.2):
                         for c in [NOMINAL] + RECOVERY + LONG:
@@ -527,7 +536,7 @@ def main(argv=None) -> int:
         md += table(r20, "H = 20 ms (practical variant only; margin)")
     if rr:
         md += ["#### Robustness: each band / cap of the practical set moved by -20 % / +20 % (H = 10 ms)", "",
-               "`x2c_band`: both ends of the band times the factor. Each cell: the case's target met, "
+               "`x2c_band`: both ends of the band times the factor; `Phi_max`: the PID's cap on Phi (1.0 in the set). Each cell: the case's target met, "
                "missed (bounded) or not bounded.", ""]
         md += robustness_table(rr)
         md += robustness_summary(rr)

@@ -156,8 +156,10 @@ PRACTICAL = {
     # gets a stiff one (bl_tau = 0.05 s, gain 20 /s): outside the windows (NN off) the pitch-rate loop
     # must hold the unstable airframe without a trim term, and a soft step-3 layer let q lag x3c by
     # 0.04-0.07 rad/s, so alpha ran past the protection
-    # alpha protection at 0.10 rad and the band top at 0.11 rad both sit below the 0.119 rad that full
-    # elevator trims at Phi = 1, so that either one moved by +20 % is still caught by the other;
+    # alpha protection at 0.095 rad (alpha settles ~0.015 rad above it) and the band top at 0.11 rad
+    # both sit below the 0.119 rad that full elevator trims at Phi = 1, so that either one moved by
+    # +20 % is still caught by the other; 0.10 rad tumbled with the PID's Phi cap at 1.2 (the vehicle
+    # trims less alpha with more thrust), 0.09 rad missed the recovery targets with it lowered by 20 %;
     # int_hold: the integral of (7) holds while the band or a cap acts (else it winds up in the
     # pull-out and the altitude overshoots); band bottom -0.015 rad: with 0 (alpha command >= 0) a
     # climbing start (gamma0 = +0.04) could not push over in time (e_h(60 s) = -88 ft)
@@ -166,7 +168,7 @@ PRACTICAL = {
     # the elevator's total variation; kh 0.5 -> 0.75, ki 0.1 -> 0.15 /s^2: the capture after a
     # pull-out (a lightly damped altitude loop left tens of ft at 60 s); ind_k1 stays the paper's 2
     INDIRECT: dict(bl_tau=0.05, bl_tau1=1.0, gamma_d_max=0.025, x2c_band_lo=-0.015, x2c_band_hi=0.11,
-                   x3c_max=0.12, de_limits=True, alpha_max=0.10, k_alpha=1.0, int_hold=True,
+                   x3c_max=0.12, de_limits=True, alpha_max=0.095, k_alpha=1.0, int_hold=True,
                    ind_Gamma_f=0.5, kh=0.75, ki=0.15),
     # the direct design's x2c carries no trim alpha (x2 settles about 0.05 rad above x2d): band
     # offset; dir_k3 5 -> 20: outside the windows its delta_e has no trim term (NN off, vartheta3

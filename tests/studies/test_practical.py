@@ -180,7 +180,8 @@ def test_recovery_against_paper(design, which, fmu_dir):
 def _moved(design):
     from cosim.studies.practical_study import MOVED, PRACTICAL_OPTIONS
 
-    return [(m, f) for m in MOVED if m == "x2c_band" or PRACTICAL_OPTIONS(design).get(m) for f in (0.8, 1.2)]
+    return [(m, f) for m in MOVED if m in ("x2c_band", "Phi_max") or PRACTICAL_OPTIONS(design).get(m)
+            for f in (0.8, 1.2)]
 
 
 def _moved_params():
@@ -193,7 +194,8 @@ def _moved_params():
 
 def test_every_band_and_cap_is_moved():
     for d in ("indirect", "direct"):
-        assert {m for m, _ in _moved(d)} >= {"bl_tau", "gamma_d_max", "x2c_band", "x3c_max", "alpha_max"}
+        assert {m for m, _ in _moved(d)} >= {"bl_tau", "gamma_d_max", "x2c_band", "x3c_max", "alpha_max",
+                                                  "Phi_max"}
 
 
 @pytest.mark.parametrize("design,moved,factor", _moved_params())
@@ -215,12 +217,17 @@ def test_combined_case_with_each_band_and_cap_moved_20_percent(design, moved, fa
 _ROUND2_MISSES = [(1, "indirect", "x2c_band", 0.8), (0, "indirect", "alpha_max", 0.8),
                   (1, "indirect", "alpha_max", 0.8), (4, "indirect", "alpha_max", 0.8),
                   (6, "direct", "gamma_d_max", 0.8), (1, "direct", "alpha_max", 0.8),
-                  (6, "direct", "alpha_max", 0.8)]
+                  (6, "direct", "alpha_max", 0.8),
+                  # the PID's cap on Phi moved up (1.2): the indirect set with alpha_max = 0.10 rad tumbled
+                  # here (more thrust, less trimmable alpha); 0.095 rad holds
+                  (0, "indirect", "Phi_max", 1.2), (1, "indirect", "Phi_max", 1.2),
+                  (4, "indirect", "Phi_max", 1.2)]
 
 
 @pytest.mark.parametrize("which,design,moved,factor", _ROUND2_MISSES)
 def test_round2_misses_meet_their_target(which, design, moved, factor):
-    """Issue 15, 'not fragile': the moved runs that missed with the round-2 sets meet their target
+    """Issue 15, 'not fragile': the moved runs that missed with the round-2 sets (or, Phi_max, with the
+    first round-3 set) meet their target
     (recovery 60 s or gamma0 = -0.08 90 s: bounded, |e_h(T)| <= 5 ft; recovery: windows re-entered)."""
     from cosim.studies.practical_study import LONG, RECOVERY, moved_options, run_inprocess
 
