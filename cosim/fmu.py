@@ -53,6 +53,9 @@ class FmuSlave:
     """One FMI 2.0 FMU instance seen through the :class:`cosim.algorithm.Slave` interface."""
 
     fmi_version = 2
+    #: the standard's function names (in errors) and fmpy's methods for them
+    _NAMES = {"get": "fmi2GetReal", "set": "fmi2SetReal", "get_state": ("fmi2GetFMUstate", "getFMUstate"),
+              "set_state": ("fmi2SetFMUstate", "setFMUstate"), "free_state": ("fmi2FreeFMUstate", "freeFMUstate")}
 
     def __init__(self, name: str, path: Path, md, unzipdir: str, outputs: Sequence[str],
                  inputs: Sequence[str], logger: _Logger):
@@ -144,7 +147,8 @@ class FmuSlave:
         self.call(f"setting {binding.variable} = {binding.value!r}", fn, vr, [binding.value])
 
     def bind_get(self, idx, out: Optional[np.ndarray] = None):
-        """A callable reading outputs ``idx`` (one fmi2GetReal) and returning them as a numpy array.
+        """A callable reading outputs ``idx`` (one fmi2GetReal / fmi3GetFloat64) and returning them as a
+        numpy array.
 
         ``out`` (a contiguous float64 array of ``len(idx)``): read straight into its memory (the
         caller keeps it alive); else into a buffer of this binding. Call after instantiation.
@@ -158,28 +162,32 @@ class FmuSlave:
             assert out.dtype == np.float64 and out.flags.c_contiguous and len(out) == n
             buf = (ctypes.c_double * n).from_address(out.ctypes.data)
             view = out
-        c_get, comp, fail, cn = self._c_get, self._c_comp, self._fail, ctypes.c_size_t(n)
+        c_get, args, fail, what = self._c_get, self._value_args(vr, n, buf), self._fail, self._NAMES["get"]
 
         def read():
-            st = c_get(comp, vr, cn, buf)
+            st = c_get(*args)
             if st > 1:
-                raise fail("fmi2GetReal", st, self.time) from None
+                raise fail(what, st, self.time) from None
             return view
         return read
 
     def bind_set(self, idx):
-        """(write, values): ``write()`` sets inputs ``idx`` (one fmi2SetReal) from the float64
-        array ``values`` the caller fills first. Call after instantiation."""
+        """(write, values): ``write()`` sets inputs ``idx`` (one fmi2SetReal / fmi3SetFloat64) from the
+        float64 array ``values`` the caller fills first. Call after instantiation."""
         n = len(idx)
         vr = (ctypes.c_uint * n)(*[self._in_vr[k] for k in idx])
         buf = (ctypes.c_double * n)()
-        c_set, comp, fail, cn = self._c_set, self._c_comp, self._fail, ctypes.c_size_t(n)
+        c_set, args, fail, what = self._c_set, self._value_args(vr, n, buf), self._fail, self._NAMES["set"]
 
         def write():
-            st = c_set(comp, vr, cn, buf)
+            st = c_set(*args)
             if st > 1:
-                raise fail("fmi2SetReal", st, self.time) from None
+                raise fail(what, st, self.time) from None
         return write, np.frombuffer(buf, dtype=np.float64)
+
+    def _value_args(self, vr, n: int, buf) -> tuple:
+        """The arguments of fmi2GetReal / fmi2SetReal for ``n`` values ``vr`` in ``buf``."""
+        return self._c_comp, vr, ctypes.c_size_t(n), buf
 
     def get(self, idx):
         b = self._get_bufs.get(idx)
@@ -205,14 +213,17 @@ class FmuSlave:
 
     # ---- FMU state (rollback) --------------------------------------------------------------------
     def get_state(self):
-        return self.call("fmi2GetFMUstate", self.fmu.getFMUstate, t=self.time), self.time
+        name, method = self._NAMES["get_state"]
+        return self.call(name, getattr(self.fmu, method), t=self.time), self.time
 
     def set_state(self, saved):
-        self.call("fmi2SetFMUstate", self.fmu.setFMUstate, saved[0], t=saved[1])
+        name, method = self._NAMES["set_state"]
+        self.call(name, getattr(self.fmu, method), saved[0], t=saved[1])
         self.time = saved[1]
 
     def free_state(self, saved):
-        self.call("fmi2FreeFMUstate", self.fmu.freeFMUstate, saved[0], t=self.time)
+        name, method = self._NAMES["free_state"]
+        self.call(name, getattr(self.fmu, method), saved[0], t=self.time)
 
     def close(self):
         if self.component is not None:
@@ -255,6 +266,8 @@ class FmuSlave3(FmuSlave):
     master takes whole steps and has no event mode)."""
 
     fmi_version = 3
+    _NAMES = {"get": "fmi3GetFloat64", "set": "fmi3SetFloat64", "get_state": ("fmi3GetFMUState", "getFMUState"),
+              "set_state": ("fmi3SetFMUState", "setFMUState"), "free_state": ("fmi3FreeFMUState", "freeFMUState")}
 
     def __init__(self, name: str, path: Path, md, unzipdir: str, outputs: Sequence[str],
                  inputs: Sequence[str], logger: "_Logger3"):
@@ -307,36 +320,9 @@ class FmuSlave3(FmuSlave):
             raise CosimError(f"{self.name}.{binding.variable}: start values of FMI 3.0 type {v.type} are not supported")
         self.call(f"setting {binding.variable} = {binding.value!r}", fn, [v.valueReference], [binding.value])
 
-    def bind_get(self, idx, out: Optional[np.ndarray] = None):
-        n = len(idx)
-        vr = (ctypes.c_uint * n)(*[self._out_vr[k] for k in idx])
-        if out is None:
-            buf = (ctypes.c_double * n)()
-            view = np.frombuffer(buf, dtype=np.float64)
-        else:
-            assert out.dtype == np.float64 and out.flags.c_contiguous and len(out) == n
-            buf = (ctypes.c_double * n).from_address(out.ctypes.data)
-            view = out
-        c_get, comp, fail = self._c_get, self.component, self._fail
-
-        def read():
-            st = c_get(comp, vr, n, buf, n)
-            if st > 1:
-                raise fail("fmi3GetFloat64", st, self.time) from None
-            return view
-        return read
-
-    def bind_set(self, idx):
-        n = len(idx)
-        vr = (ctypes.c_uint * n)(*[self._in_vr[k] for k in idx])
-        buf = (ctypes.c_double * n)()
-        c_set, comp, fail = self._c_set, self.component, self._fail
-
-        def write():
-            st = c_set(comp, vr, n, buf, n)
-            if st > 1:
-                raise fail("fmi3SetFloat64", st, self.time) from None
-        return write, np.frombuffer(buf, dtype=np.float64)
+    def _value_args(self, vr, n: int, buf) -> tuple:
+        """The arguments of fmi3GetFloat64 / fmi3SetFloat64 for ``n`` scalars ``vr`` in ``buf``."""
+        return self.component, vr, n, buf, n
 
     def do_step(self, t, h):
         st = self._c_step(self.component, t, h, 0, *self._flag_refs)
@@ -347,16 +333,6 @@ class FmuSlave3(FmuSlave):
             raise CosimError(f"{self.name} ({self.path.name}): fmi3DoStep at t = {t:.10g} s {what}",
                              instance=self.name, time=t, status="error")
         self.time = t + h
-
-    def get_state(self):
-        return self.call("fmi3GetFMUState", self.fmu.getFMUState, t=self.time), self.time
-
-    def set_state(self, saved):
-        self.call("fmi3SetFMUState", self.fmu.setFMUState, saved[0], t=saved[1])
-        self.time = saved[1]
-
-    def free_state(self, saved):
-        self.call("fmi3FreeFMUState", self.fmu.freeFMUState, saved[0], t=self.time)
 
 
 class Loggers:
