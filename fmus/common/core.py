@@ -19,10 +19,10 @@ pythonfmu ignores the return value of every callback but ``do_step``, and turns 
 a fatal status. So a bad value is logged (status error) when it arrives, and the next ``doStep``
 refuses the step (returns False: discard) repeating the message, until the value is corrected.
 
-The evaluation of the outputs and the step run in the instance's own context (:mod:`contextvars`)
-with numpy's floating-point warnings off: the FMU checks every state and output it computes
-itself, so a step that would overflow is refused without a ``RuntimeWarning`` escaping into the
-importer's Python (a host loading the FMU into its own interpreter keeps its own numpy settings).
+The evaluation of the outputs and the step run with numpy's floating-point warnings off: the FMU
+checks every state and output it computes itself, so a step that would overflow is refused without
+a ``RuntimeWarning`` escaping into the importer's Python, and a host loading the FMU into its own
+interpreter keeps its own numpy settings (:func:`quiet_runner`).
 """
 from __future__ import annotations
 
@@ -58,6 +58,24 @@ UNITS: Dict[str, Dict[str, float]] = {
     "lbf": {"kg": 1, "m": 1, "s": -2, "factor": 4.4482216152605},
     "lbf/ft2": {"kg": 1, "m": -1, "s": -2, "factor": 4.4482216152605 / 0.3048 ** 2},
 }
+
+
+def quiet_runner(numpy_major: Optional[int] = None):
+    """``run(fn, *args)``: ``fn(*args)`` with numpy's floating-point warnings off, the caller's numpy
+    settings untouched. numpy >= 2 keeps them in a context variable: the calls run in a context of
+    their own, set once (~0.1 us per call). numpy 1.x keeps them per thread, where that same
+    ``seterr`` would switch the host's warnings off for good: there each call saves and restores them
+    (``np.errstate``, ~2 us)."""
+    major = int(np.__version__.split(".")[0]) if numpy_major is None else numpy_major
+    if major >= 2:
+        ctx = contextvars.copy_context()
+        ctx.run(np.seterr, all="ignore")
+        return ctx.run
+
+    def run(fn, *args):
+        with np.errstate(all="ignore"):
+            return fn(*args)
+    return run
 
 
 @dataclass
@@ -190,9 +208,7 @@ class SlaveCore:
         # the state a step changes: the hidden state alone, unless a subclass saves more (see _step_snapshot)
         self._own_state = (cls._get_fmu_state is not SlaveCore._get_fmu_state
                            or cls._set_fmu_state is not SlaveCore._set_fmu_state)
-        ctx = contextvars.copy_context()
-        ctx.run(np.seterr, over="ignore", invalid="ignore", divide="ignore", under="ignore")
-        self._quiet = ctx.run  # call a function in the instance's context (numpy warnings off)
+        self._quiet = quiet_runner()  # call a function with numpy's warnings off (module docstring)
         hidden = tuple(self.hidden_state)
         self._hidden_get = (operator.attrgetter(*hidden) if len(hidden) > 1
                             else (lambda o, _g=operator.attrgetter(*hidden): (_g(o),)) if hidden

@@ -446,3 +446,27 @@ def test_ssp_parameter_outside_range(fmu_dir):
     ok = dataclasses.replace(system, parameters=list(system.parameters) + [ParameterBinding("gndsc", "design", 2,
                                                                                              "Integer")])
     cosim.Execution(ok, fmu_dir=fmu_dir)
+
+
+@pytest.mark.parametrize("numpy_major", [None, 1], ids=["this-numpy", "numpy-1.x-path"])
+def test_quiet_runner_silences_numpy_inside_and_leaves_the_host_settings(numpy_major):
+    """The FMUs' calls run with numpy's warnings off and the host keeps its own settings, on both
+    paths: the context of numpy >= 2 and the save-and-restore that numpy 1.x needs (there a
+    context-local seterr would switch the host's warnings off for good)."""
+    import warnings
+
+    import numpy as np
+
+    from fmus.common.core import quiet_runner
+
+    run = quiet_runner(numpy_major)
+    big = np.array([1e200])
+    before = np.geterr()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        inside = run(lambda: (big.dot(big), np.geterr()))
+        assert inside[0] == np.inf and inside[1]["over"] == "ignore"
+        assert not caught, [str(w.message) for w in caught]
+        assert np.geterr() == before
+        big.dot(big)  # the host's own overflow still warns
+    assert [str(w.message) for w in caught] == ["overflow encountered in dot"]
