@@ -17,7 +17,9 @@ nominal 100 s closed loop (indirect design, switching on, h_c = 87000 ft, V_c = 
      floor;
 (c)  libcosim (libcosimpy) on the same FMUs and step, connected directly, logging at WARNING;
 (e)  Ecos (ecospy) on the same FMUs and step, connected directly, where ``ecospy`` is importable
-     (``--no-ecos`` skips it); compared at the final point only, as (c).
+     (``--no-ecos`` skips it); compared at the final point only, as (c);
+(c1), (e1) the same with the process's threads on one CPU (where the machine has several): both
+     masters step the FMUs on worker threads, and Python FMUs on several cores contend for the GIL.
 
 Each case runs once untimed (warm-up: imports, FMU module loading), then ``--reps`` timed times;
 the table shows the median wall time (and min, and the median CPU time of the process, which
@@ -238,6 +240,26 @@ def run_libcosim(fmu_dir: Path, H: float, stop: float) -> dict:
     (de,) = obs.last_real_values(idx["gndsc"], [vr["gndsc"]["delta_e"]])
     del obs, ex
     return {"time": np.array([stop]), "h": np.array([h]), "V": np.array([V]), "delta_e": np.array([de])}
+
+
+def on_one_cpu(fn):
+    """``fn`` run with the process's threads (and those they start) on one CPU: a multi-threaded master
+    stepping Python FMUs on several cores makes its threads contend for the one GIL."""
+    def pin_all(cpus):
+        for tid in os.listdir("/proc/self/task"):  # every thread, also a pool a library made before
+            try:
+                os.sched_setaffinity(int(tid), cpus)
+            except OSError:  # a thread that ended meanwhile
+                pass
+
+    def run(fmu_dir: Path, H: float, stop: float) -> dict:
+        before = os.sched_getaffinity(0)
+        pin_all({min(before)})
+        try:
+            return fn(fmu_dir, H, stop)
+        finally:
+            pin_all(before)
+    return run
 
 
 # ---- (e) Ecos -------------------------------------------------------------------------------------
@@ -463,15 +485,20 @@ def main(argv=None) -> int:
              ("acsv", "fmpy master, CSV written", run_master_csv),
              ("a0", "minimal loop, raw FMI calls", run_plain),
              ("b", "in process, no FMI", run_inprocess)]
+    pin = hasattr(os, "sched_setaffinity") and len(os.sched_getaffinity(0)) > 1
     if not args.no_libcosim:
         cases.append(("c", "libcosim", run_libcosim))
+        if pin:
+            cases.append(("c1", "libcosim on one CPU", on_one_cpu(run_libcosim)))
     if not args.no_ecos and ecos_available():
         cases.append(("e", "Ecos (ecospy)", run_ecos))
+        if pin:
+            cases.append(("e1", "Ecos on one CPU", on_one_cpu(run_ecos)))
     if args.cases:
         want = set(args.cases.split(",")) | {"a", "b"}  # the ratios need them
-        unknown = want - {k for k, _, _ in cases} - {"c", "e"}
+        unknown = want - {k for k, _, _ in cases} - {"c", "c1", "e", "e1"}
         if unknown:
-            ap.error(f"--cases: unknown case(s) {', '.join(sorted(unknown))} (expected a, acsv, a0, b, c, e)")
+            ap.error(f"--cases: unknown case(s) {', '.join(sorted(unknown))} (expected a, acsv, a0, b, c, c1, e, e1)")
         cases = [c for c in cases if c[0] in want]
 
     info = machine()
@@ -505,6 +532,9 @@ def main(argv=None) -> int:
             if "c" in row["cases"]:
                 row["ratio_a_c"] = a["median_s"] / row["cases"]["c"]["median_s"]
                 row["final_c_vs_a"] = {k: float(outs["c"][k][-1] - outs["a"][k][-1]) for k in ("h", "V", "delta_e")}
+            for k in ("c1", "e1"):
+                if k in row["cases"]:
+                    row[f"ratio_a_{k}"] = a["median_s"] / row["cases"][k]["median_s"]
             if "e" in row["cases"]:
                 row["ratio_a_e"] = a["median_s"] / row["cases"]["e"]["median_s"]
                 row["final_e_vs_a"] = {k: float(outs["e"][k][-1] - outs["a"][k][-1]) for k in ("h", "V", "delta_e")}
@@ -530,6 +560,9 @@ def main(argv=None) -> int:
             extra += f"   (a)/(c) = {row['ratio_a_c']:.2f}"
         if "ratio_a_e" in row:
             extra += f"   (a)/(e) = {row['ratio_a_e']:.2f}"
+        for k in ("c1", "e1"):
+            if f"ratio_a_{k}" in row:
+                extra += f"   (a)/({k}) = {row[f'ratio_a_{k}']:.2f}"
         print(extra)
         d = row["a_vs_b"]
         print("  (a) vs (b) max |diff|: " + ", ".join(f"{k} {d[k]['max_abs']:.3g} (rel {d[k]['max_rel']:.2g})"
