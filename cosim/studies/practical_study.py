@@ -92,9 +92,8 @@ def run_one(case: Case, design: str, variant: str, step: float = 0.01, fmu_dir=N
     settings = {"gndsc.design": DESIGNS[design], "plant.limits": True, **case.settings()}
     practical = variant == "practical"
     if options:  # explicit options: variant 0 with the options set one by one (robustness runs)
-        options = dict(options)
-        Phi_max = options.pop("Phi_max", PHI_MAX)
-        settings.update({f"gndsc.{k}": v for k, v in options.items()})
+        gndsc, Phi_max = _split_pid_cap(options)
+        settings.update({f"gndsc.{k}": v for k, v in gndsc.items()})
         settings.update({"pid.limits": True, "pid.Phi_max": Phi_max})
         practical = False
     rec = MemoryRecorder()
@@ -159,13 +158,19 @@ def run_inprocess(case: Case, design: str, options: Dict[str, object], step: flo
     from cosim.studies.inprocess import simulate, with_params
     from fmus.velocity_pid.pid import PidGains
 
-    options = dict(options)
-    Phi_max = options.pop("Phi_max", PHI_MAX)
-    g = with_params(design=DESIGNS[design], **options)
+    gndsc, Phi_max = _split_pid_cap(options)
+    g = with_params(design=DESIGNS[design], **gndsc)
     x0 = (7850.0, case_h0(), case.theta0 - case.gamma0, case.gamma0, case.q0)
     o = simulate(H=step, stop=case.stop, gndsc=g, x0=x0, pid=PidGains(limits=True, Phi_max=Phi_max))
     finite = all(np.all(np.isfinite(v)) for v in o.values())
     return dict(case=case.name, design=design, **_judge(case, step, o["time"], o, finite))
+
+
+def _split_pid_cap(options: Dict[str, object]):
+    """(the controller's options, the PID's cap on Phi): ``options`` without and its ``Phi_max``
+    (default: the practical set's)."""
+    gndsc = dict(options)
+    return gndsc, gndsc.pop("Phi_max", PHI_MAX)
 
 
 def case_h0() -> float:
@@ -176,6 +181,12 @@ def PRACTICAL_OPTIONS(design: str) -> Dict[str, object]:
     from fmus.gndsc_controller.gndsc import PRACTICAL
 
     return PRACTICAL[DESIGNS[design]]
+
+
+def moved_names(design: str) -> List[str]:
+    """The bands and caps of :data:`MOVED` in the design's practical set (the x2c band and the PID's
+    cap on Phi always; the others where the set has them on)."""
+    return [m for m in MOVED if m in ("x2c_band", "Phi_max") or PRACTICAL_OPTIONS(design).get(m)]
 
 
 def moved_options(design: str, name: str, factor: float) -> Dict[str, object]:
@@ -507,9 +518,7 @@ def main(argv=None) -> int:
             r20 = run_jobs(todo, a.jobs)
             todo, tags = [], []
             for d in DESIGNS:
-                for m in MOVED:
-                    if m not in ("x2c_band", "Phi_max") and not PRACTICAL_OPTIONS(d).get(m):
-                        continue  # not in this design's set
+                for m in moved_names(d):
                     for f in (0.8, 1.2):
                         for c in [NOMINAL] + RECOVERY + LONG:
                             todo.append((c, d, "practical", 0.01, a.fmus, moved_options(d, m, f)))
@@ -536,7 +545,8 @@ def main(argv=None) -> int:
         md += table(r20, "H = 20 ms (practical variant only; margin)")
     if rr:
         md += ["#### Robustness: each band / cap of the practical set moved by -20 % / +20 % (H = 10 ms)", "",
-               "`x2c_band`: both ends of the band times the factor; `Phi_max`: the PID's cap on Phi (1.0 in the set). Each cell: the case's target met, "
+               f"`x2c_band`: both ends of the band times the factor; `Phi_max`: the PID's cap on Phi ({PHI_MAX} in the set). "
+               "Each cell: the case's target met, "
                "missed (bounded) or not bounded.", ""]
         md += robustness_table(rr)
         md += robustness_summary(rr)

@@ -178,10 +178,9 @@ def test_recovery_against_paper(design, which, fmu_dir):
 
 # ---- not fragile: each band and cap of the set moved by -20 % / +20 % (in-process maths) --------
 def _moved(design):
-    from cosim.studies.practical_study import MOVED, PRACTICAL_OPTIONS
+    from cosim.studies.practical_study import moved_names
 
-    return [(m, f) for m in MOVED if m in ("x2c_band", "Phi_max") or PRACTICAL_OPTIONS(design).get(m)
-            for f in (0.8, 1.2)]
+    return [(m, f) for m in moved_names(design) for f in (0.8, 1.2)]
 
 
 def _moved_params():
