@@ -109,21 +109,19 @@ def master_available() -> bool:
         return False
 
 
-def run_master(fmu_dir: Path, H: float, stop: float) -> dict:
+def run_master(fmu_dir: Path, H: float, stop: float, out: "str | None" = None) -> dict:
     from cosim import execution
-    res = execution.run(fmu_dir=fmu_dir, step=H, stop=stop, build=False, keep=True)
+    res = execution.run(fmu_dir=fmu_dir, step=H, stop=stop, build=False, keep=True, out=out)
     return {"time": res.time, "h": res["plant.h"], "V": res["plant.V"], "delta_e": res["gndsc.delta_e"]}
 
 
 def run_master_csv(fmu_dir: Path, H: float, stop: float) -> dict:
-    from cosim import execution
     fd, name = tempfile.mkstemp(prefix="hfv-bench-", suffix=".csv")
     os.close(fd)
     try:
-        res = execution.run(fmu_dir=fmu_dir, step=H, stop=stop, build=False, keep=True, out=name)
+        return run_master(fmu_dir, H, stop, out=name)
     finally:
         os.unlink(name)
-    return {"time": res.time, "h": res["plant.h"], "V": res["plant.V"], "delta_e": res["gndsc.delta_e"]}
 
 
 # ---- (a0) a minimal fmpy loop ------------------------------------------------------------------
@@ -240,6 +238,10 @@ def run_libcosim(fmu_dir: Path, H: float, stop: float) -> dict:
     (de,) = obs.last_real_values(idx["gndsc"], [vr["gndsc"]["delta_e"]])
     del obs, ex
     return {"time": np.array([stop]), "h": np.array([h]), "V": np.array([V]), "delta_e": np.array([de])}
+
+
+#: the other masters' cases, each reported as a ratio to (a)
+OTHER_MASTERS = ("c", "c1", "e", "e1")
 
 
 def on_one_cpu(fn):
@@ -496,7 +498,7 @@ def main(argv=None) -> int:
             cases.append(("e1", "Ecos on one CPU", on_one_cpu(run_ecos)))
     if args.cases:
         want = set(args.cases.split(",")) | {"a", "b"}  # the ratios need them
-        unknown = want - {k for k, _, _ in cases} - {"c", "c1", "e", "e1"}
+        unknown = want - {k for k, _, _ in cases} - set(OTHER_MASTERS)
         if unknown:
             ap.error(f"--cases: unknown case(s) {', '.join(sorted(unknown))} (expected a, acsv, a0, b, c, c1, e, e1)")
         cases = [c for c in cases if c[0] in want]
@@ -529,15 +531,12 @@ def main(argv=None) -> int:
                 row["a0_vs_b"] = diff(outs["a0"], outs["b"])
             if "acsv" in row["cases"]:
                 row["acsv_vs_b"] = diff(outs["acsv"], outs["b"])
-            if "c" in row["cases"]:
-                row["ratio_a_c"] = a["median_s"] / row["cases"]["c"]["median_s"]
-                row["final_c_vs_a"] = {k: float(outs["c"][k][-1] - outs["a"][k][-1]) for k in ("h", "V", "delta_e")}
-            for k in ("c1", "e1"):
+            for k in OTHER_MASTERS:
                 if k in row["cases"]:
                     row[f"ratio_a_{k}"] = a["median_s"] / row["cases"][k]["median_s"]
-            if "e" in row["cases"]:
-                row["ratio_a_e"] = a["median_s"] / row["cases"]["e"]["median_s"]
-                row["final_e_vs_a"] = {k: float(outs["e"][k][-1] - outs["a"][k][-1]) for k in ("h", "V", "delta_e")}
+            for k in ("c", "e"):
+                if k in row["cases"]:
+                    row[f"final_{k}_vs_a"] = {v: float(outs[k][v][-1] - outs["a"][v][-1]) for v in ("h", "V", "delta_e")}
             row["a_vs_b"] = diff(outs["a"], outs["b"])
             results["runs"].append(row)
     finally:
@@ -556,11 +555,7 @@ def main(argv=None) -> int:
         extra = f"  ratio (a)/(b) = {row['ratio_a_b']:.2f}"
         if "ratio_a0_b" in row:
             extra += f"   (a0)/(b) = {row['ratio_a0_b']:.2f}"
-        if "ratio_a_c" in row:
-            extra += f"   (a)/(c) = {row['ratio_a_c']:.2f}"
-        if "ratio_a_e" in row:
-            extra += f"   (a)/(e) = {row['ratio_a_e']:.2f}"
-        for k in ("c1", "e1"):
+        for k in OTHER_MASTERS:
             if f"ratio_a_{k}" in row:
                 extra += f"   (a)/({k}) = {row[f'ratio_a_{k}']:.2f}"
         print(extra)
