@@ -124,11 +124,15 @@ def step(state: np.ndarray, command: float, h: float, wn1: float, wn2: float, z:
     key = (wn1, wn2, z, h)
     hold = _HOLD.get(key)
     if hold is None:
-        hold = discrete(float(wn1), float(wn2), float(z), float(h))
+        Ad, Bd = discrete(float(wn1), float(wn2), float(z), float(h))
+        hold = (Ad, tuple(Bd.tolist()))
         if len(_HOLD) < 64:
             _HOLD[key] = hold
-    Ad, Bd = hold
-    return Ad @ state + Bd * command
+    Ad, (b0, b1, b2) = hold
+    # Ad @ state + Bd * command: the product by BLAS (Ad @ state rounds as Ad.dot(state)), the
+    # elementwise products and sums in floats (the same IEEE operations numpy does), fewer calls
+    a0, a1, a2 = Ad.dot(state).tolist()
+    return np.array((a0 + b0 * command, a1 + b1 * command, a2 + b2 * command))
 
 
 #: (wn1, wn2, z, h) as given -> discrete(...): one dict look-up per step instead of four float

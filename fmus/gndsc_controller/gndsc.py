@@ -629,14 +629,18 @@ class Gndsc:
         hold = self._hold.get(h)
         if hold is None:
             Ad, Bd = prefilter.discrete(float(p.wn1), float(p.wn2), float(p.zeta), float(h))
-            hold = (Ad, Bd, math.exp(-h / p.alpha2), math.exp(-h / p.alpha3))
+            hold = (Ad, tuple(Bd.tolist()), math.exp(-h / p.alpha2), math.exp(-h / p.alpha3))
             if len(self._hold) < 64:
                 self._hold[h] = hold
-        Ad, Bd, e2, e3 = hold
+        Ad, (b0, b1, b2), e2, e3 = hold
         _, _, _, int_e_h, x2d, x3d, Wg1, Wg3, th1_hat, th3_hat = s[:self.W].tolist()
+        # prefilter.step, Ad r + Bd h_cmd: the product by BLAS as there, the sums in floats
+        r0, r1, r2 = Ad.dot(s[self.R]).tolist()
+        c = y.h_cmd
+        r0, r1, r2 = r0 + b0 * c, r1 + b1 * c, r2 + b2 * c
         n = s.copy()
-        n[self.R] = Ad @ s[self.R] + Bd * y.h_cmd  # prefilter.step
         if ev.freeze_int or ev.freeze_adapt:  # BEYOND THE PAPER: anti-windup of the practical variant
+            n[self.R] = (r0, r1, r2)
             return self._advance_frozen(n, s, ev, h, e2, e3)
         if p.design == INDIRECT:
             Wg1 = project(Wg1, ev.dWg1, h, *self.Wg1_bounds)
@@ -644,8 +648,8 @@ class Gndsc:
         else:
             th1_hat = th1_hat + h * ev.dth1
             th3_hat = th3_hat + h * ev.dth3
-        n[self.IH:self.W] = (int_e_h + h * ev.e_h, ev.x2c + (x2d - ev.x2c) * e2, ev.x3c + (x3d - ev.x3c) * e3,
-                             Wg1, Wg3, th1_hat, th3_hat)
+        n[:self.W] = (r0, r1, r2, int_e_h + h * ev.e_h, ev.x2c + (x2d - ev.x2c) * e2,
+                      ev.x3c + (x3d - ev.x3c) * e3, Wg1, Wg3, th1_hat, th3_hat)
         if ev.dw is not None:
             n[self.W:] += h * ev.dw  # the sums of dw1 and dw3 apart, in one array
             return n
