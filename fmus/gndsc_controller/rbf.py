@@ -121,6 +121,20 @@ class RbfStack:
                     sl = slice(self.parts[run[0]].start, self.parts[run[-1]].stop)
                     self._gathers[early].append((d == 0, sl, idx))
         self._scaled = [(self.parts[g], grid.scale) for g, grid in enumerate(self.grids) if grid.scale != 1.0]
+        # the early gathers over the whole stack: a grid without that input takes the extra factor
+        # e[m] = 1.0 (x * 1.0 is x exactly), so no slice of theta is taken
+        m = len(self._pass[True][1])
+        self._one = m
+        self._pass[True] = tuple(np.append(a, v) for a, v in zip(self._pass[True], (0, 0.0, 0.0)))
+        full = []
+        for first, sl, idx in self._gathers[True]:
+            if first:
+                full.append(idx)
+                continue
+            row = np.full(self.size, m, dtype=np.intp)
+            row[sl] = idx
+            full.append(row)
+        self._early_idx = full
 
     def _local(self, g: int, d: int) -> np.ndarray:
         """Grid g's gather index of its input d, relative to that input's own 1-D factors."""
@@ -143,10 +157,11 @@ class RbfStack:
         d *= d
         d *= nk
         e = np.exp(d)
-        (_, _, idx), *rest = self._gathers[True]  # the first gather is input 0 of every grid
+        e[self._one] = 1.0  # the extra factor, whatever the inputs
+        idx, *rest = self._early_idx  # the first gather is input 0 of every grid
         theta = e[idx]
-        for _, sl, idx in rest:
-            theta[sl] *= e[idx]
+        for idx in rest:
+            theta *= e[idx]
         if self._scaled and self._pass[False] is None:
             self._scale(theta)
         return theta
