@@ -10,9 +10,11 @@ nominal 100 s closed loop (indirect design, switching on, h_c = 87000 ft, V_c = 
      in memory); when the master is not importable, a plain fmpy loop stands in and is labelled so;
 (a csv) the same run writing the CSV of the default columns (``hfv-cosim run``'s output, to a
      temporary file), as the performance issue defines (a);
-(a0) a minimal loop over the same FMUs loaded by fmpy, calling the C functions directly
-     (preallocated ctypes buffers, one getReal/setReal per FMU and link group and step, dependency
-     order, three columns recorded): what the FMI coupling alone costs, the master's own floor;
+(a0) a minimal loop over the same FMUs loaded by fmpy, calling the C functions directly as the
+     master does (with the GIL held, no argtypes; preallocated ctypes buffers, one getReal/setReal
+     per FMU and link group and step, dependency order, three columns recorded; each FMU file parsed
+     and unzipped once per process, as the master): what the FMI coupling alone costs, the master's
+     own floor, so (a) - (a0) is the master's own share;
 (b)  the same maths called directly in process, without FMI (``cosim.studies.inprocess.simulate``): the
      floor;
 (c)  libcosim (libcosimpy) on the same FMUs and step, connected directly, logging at WARNING;
@@ -125,29 +127,50 @@ def run_master_csv(fmu_dir: Path, H: float, stop: float) -> dict:
 
 
 # ---- (a0) a minimal fmpy loop ------------------------------------------------------------------
+#: FMU file -> (model description, unzipped folder): each file parsed and unzipped once per
+#: process, as the master does (cosim.fmu.unzip), so (a0) times the same per-run work as (a)
+_PLAIN_FILES: dict = {}
+
+
+def _plain_file(path: Path):
+    hit = _PLAIN_FILES.get(path)
+    if hit is None:
+        from fmpy import extract, read_model_description
+        hit = _PLAIN_FILES[path] = (read_model_description(str(path)), extract(str(path)))
+    return hit
+
+
+def _remove_plain_files():
+    for _, d in _PLAIN_FILES.values():
+        shutil.rmtree(d, ignore_errors=True)
+    _PLAIN_FILES.clear()
+
+
 class _Fmu:
     def __init__(self, path: Path, name: str):
-        from fmpy import extract, read_model_description
         from fmpy.fmi2 import FMU2Slave
 
-        self.md = read_model_description(str(path))
-        self.dir = extract(str(path))
+        self.md, self.dir = _plain_file(path)
         self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
         self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.dir,
                              modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
         self.fmu.instantiate()
-        self.c = self.fmu.component
+        self.c = ctypes.c_void_p(self.fmu.component)
+        # the C functions as the master calls them: with the GIL held (the FMUs run Python in this
+        # interpreter), no argtypes (every argument a ctypes object of the C type)
+        lib = ctypes.PyDLL(self.fmu.dll._name, handle=self.fmu.dll._handle)
+        self.raw = {}
+        for n in ("fmi2GetReal", "fmi2SetReal", "fmi2DoStep"):
+            f = self.raw[n] = lib[n]
+            f.restype = ctypes.c_int
 
     def buffers(self, names):
         n = len(names)
-        return (ctypes.c_uint * n)(*[self.vr[x] for x in names]), n, (ctypes.c_double * n)()
+        return (ctypes.c_uint * n)(*[self.vr[x] for x in names]), ctypes.c_size_t(n), (ctypes.c_double * n)()
 
     def close(self):
-        try:
-            self.fmu.terminate()
-            self.fmu.freeInstance()
-        finally:
-            shutil.rmtree(self.dir, ignore_errors=True)
+        self.fmu.terminate()
+        self.fmu.freeInstance()
 
 
 def run_plain(fmu_dir: Path, H: float, stop: float) -> dict:
@@ -162,29 +185,29 @@ def run_plain(fmu_dir: Path, H: float, stop: float) -> dict:
         c_out = c.buffers(("Phi",))
         p_in = p.buffers(("delta_e", "Phi"))
         N = int(round(stop / H))
+        ch = ctypes.c_double(H)
         rec = np.empty((N + 1, 3))
         for x in f.values():
             x.fmu.setupExperiment(startTime=0.0, stopTime=stop)
             x.fmu.enterInitializationMode()
         # the C functions themselves (fmpy's Python wrappers add ~1 us per call); status checked below
-        raw = lambda x, name: x.fmu._functions[name]  # noqa: E731
-        pg, gs, cs, gg, cg, ps = (raw(p, "fmi2GetReal"), raw(g, "fmi2SetReal"), raw(c, "fmi2SetReal"),
-                                  raw(g, "fmi2GetReal"), raw(c, "fmi2GetReal"), raw(p, "fmi2SetReal"))
-        pd, gd, cd = raw(p, "fmi2DoStep"), raw(g, "fmi2DoStep"), raw(c, "fmi2DoStep")
+        pg, gs, cs, gg, cg, ps = (p.raw["fmi2GetReal"], g.raw["fmi2SetReal"], c.raw["fmi2SetReal"],
+                                  g.raw["fmi2GetReal"], c.raw["fmi2GetReal"], p.raw["fmi2SetReal"])
+        pd, gd, cd = p.raw["fmi2DoStep"], g.raw["fmi2DoStep"], c.raw["fmi2DoStep"]
         pc, gc_, cc = p.c, g.c, c.c
         pob, gib, cib, gob, cob, pib = p_out[2], g_in[2], c_in[2], g_out[2], c_out[2], p_in[2]
 
         def exchange():
-            st = pg(pc, p_out[0], 5, pob)
+            st = pg(pc, p_out[0], p_out[1], pob)
             gib[:] = pob
-            st |= gs(gc_, g_in[0], 5, gib)
+            st |= gs(gc_, g_in[0], g_in[1], gib)
             cib[0] = pob[0]
-            st |= cs(cc, c_in[0], 1, cib)
-            st |= gg(gc_, g_out[0], 1, gob)
-            st |= cg(cc, c_out[0], 1, cob)
+            st |= cs(cc, c_in[0], c_in[1], cib)
+            st |= gg(gc_, g_out[0], g_out[1], gob)
+            st |= cg(cc, c_out[0], c_out[1], cob)
             pib[0] = gob[0]
             pib[1] = cob[0]
-            st |= ps(pc, p_in[0], 2, pib)
+            st |= ps(pc, p_in[0], p_in[1], pib)
             if st > 1:
                 raise RuntimeError("an FMI get/set call failed")
 
@@ -196,9 +219,9 @@ def run_plain(fmu_dir: Path, H: float, stop: float) -> dict:
             rec[n, 0], rec[n, 1], rec[n, 2] = pob[1], pob[0], gob[0]
             if n == N:
                 break
-            t = n * H
-            if pd(pc, t, H, 1) | gd(gc_, t, H, 1) | cd(cc, t, H, 1):
-                raise RuntimeError(f"a doStep failed at t = {t} s")
+            t = ctypes.c_double(n * H)
+            if pd(pc, t, ch, 1) | gd(gc_, t, ch, 1) | cd(cc, t, ch, 1):
+                raise RuntimeError(f"a doStep failed at t = {t.value} s")
     finally:
         for x in f.values():
             x.close()
@@ -540,6 +563,7 @@ def main(argv=None) -> int:
             row["a_vs_b"] = diff(outs["a"], outs["b"])
             results["runs"].append(row)
     finally:
+        _remove_plain_files()
         shutil.rmtree(tmp, ignore_errors=True)
 
     print()
