@@ -551,6 +551,7 @@ def main(argv=None) -> int:
             row["ratio_a_b"] = a["median_s"] / b["median_s"]
             if "a0" in row["cases"]:
                 row["ratio_a0_b"] = row["cases"]["a0"]["median_s"] / b["median_s"]
+                row["master_share_s"] = a["median_s"] - row["cases"]["a0"]["median_s"]
                 row["a0_vs_b"] = diff(outs["a0"], outs["b"])
             if "acsv" in row["cases"]:
                 row["acsv_vs_b"] = diff(outs["acsv"], outs["b"])
@@ -577,8 +578,10 @@ def main(argv=None) -> int:
             print(f"{row['H'] * 1e3:>4g}ms  ({key:<4}) {m['label']:<30} {m['median_s']:>9.3f} {m['min_s']:>8.3f} "
                   f"{m['cpu_median_s']:>7.3f} {m['rtf']:>9.1f}x {heap:>8} {m['maxrss_mb']:>7.0f}")
         extra = f"  ratio (a)/(b) = {row['ratio_a_b']:.2f}"
+        a_b = row["cases"]["a"]["median_s"] - row["cases"]["b"]["median_s"]
         if "ratio_a0_b" in row:
-            extra += f"   (a0)/(b) = {row['ratio_a0_b']:.2f}"
+            extra += (f"   (a0)/(b) = {row['ratio_a0_b']:.2f}   (a) - (b) = {a_b:.3f} s, of it the master's own "
+                      f"(a) - (a0) = {row['master_share_s']:.3f} s")
         for k in OTHER_MASTERS:
             if f"ratio_a_{k}" in row:
                 extra += f"   (a)/({k}) = {row[f'ratio_a_{k}']:.2f}"
