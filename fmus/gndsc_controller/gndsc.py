@@ -629,10 +629,12 @@ class Gndsc:
         hold = self._hold.get(h)
         if hold is None:
             Ad, Bd = prefilter.discrete(float(p.wn1), float(p.wn2), float(p.zeta), float(h))
-            hold = (Ad, tuple(Bd.tolist()), math.exp(-h / p.alpha2), math.exp(-h / p.alpha3))
+            # h also as a 0-d array: numpy multiplies by it as by the float, without converting a
+            # Python scalar on every call (~0.5 us)
+            hold = (Ad, tuple(Bd.tolist()), math.exp(-h / p.alpha2), math.exp(-h / p.alpha3), np.array(h))
             if len(self._hold) < 64:
                 self._hold[h] = hold
-        Ad, (b0, b1, b2), e2, e3 = hold
+        Ad, (b0, b1, b2), e2, e3, h_arr = hold
         _, _, _, int_e_h, x2d, x3d, Wg1, Wg3, th1_hat, th3_hat = s[:self.W].tolist()
         # prefilter.step, Ad r + Bd h_cmd: the product by BLAS as there, the sums in floats
         r0, r1, r2 = Ad.dot(s[self.R]).tolist()
@@ -651,7 +653,7 @@ class Gndsc:
         n[:self.W] = (r0, r1, r2, int_e_h + h * ev.e_h, ev.x2c + (x2d - ev.x2c) * e2,
                       ev.x3c + (x3d - ev.x3c) * e3, Wg1, Wg3, th1_hat, th3_hat)
         if ev.dw is not None:
-            n[self.W:] += h * ev.dw  # the sums of dw1 and dw3 apart, in one array
+            n[self.W:] += h_arr * ev.dw  # the sums of dw1 and dw3 apart, in one array
             return n
         n1 = self.nn1.size
         n[self.W:self.W + n1] += h * ev.dw1
