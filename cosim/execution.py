@@ -175,7 +175,9 @@ class Execution:
             When an FMU fails or returns a non-finite output; the rows up to then are in ``out``.
         """
         r = self.resolved
-        csv = CsvRecorder(out) if out is not None else None
+        # the CSV's formatting in a writer process pays for its start (~50 ms) from a few thousand rows
+        rows = r.n_steps // r.rec_every + 1
+        csv = CsvRecorder(out, background=None if rows >= 2000 else False) if out is not None else None
         mem = MemoryRecorder() if keep else None
         obs: List[Observer] = [o for o in (csv, mem) if o is not None] + list(observers)
         loggers = Loggers()
@@ -186,6 +188,7 @@ class Execution:
         t_wall = _time.perf_counter()
         bar = None
         stats: Dict[str, object] = {}
+        done = False
         try:
             for n in names:
                 p = self.paths[n]
@@ -254,19 +257,25 @@ class Execution:
                     bar.set_description_str(f"t = {t0 + (n + 1) * h:.4g} s", refresh=False)
             stats["calls"] = dict(algo.calls)
             stats.update(stepper.stats())
+            done = True
         finally:
             stats["wall_s"] = _time.perf_counter() - t_wall
             if bar is not None:
                 bar.close()
+            close_error = None
             for o in obs:
                 try:
                     o.close()
-                except Exception:
-                    pass
+                except Exception as e:  # every observer is closed; the first error is reported
+                    close_error = close_error or e
             for s in slaves:
                 s.close()
             for d in owned:
                 shutil.rmtree(d, ignore_errors=True)
+            if close_error is not None and done:  # (a run that failed reports its own error)
+                if isinstance(close_error, CosimError):
+                    raise close_error
+                raise CosimError(f"recording the result failed: {close_error}") from close_error
         stats.update(steps=r.n_steps, h=r.h, scheme=r.scheme.value, decimations=dict(zip(names, r.decimations)))
         data = mem.arrays() if mem is not None else np.zeros((0, len(r.columns) + 1))
         return Result(list(r.columns), data, Path(out) if out is not None else None, stats)

@@ -2,16 +2,57 @@
 
 * :class:`CsvRecorder` streams rows to a CSV file (``time`` then ``instance.variable`` columns),
   buffering a bounded number of rows and flushing them to disk, so memory stays flat however
-  long the run and a run that fails halfway keeps every row written before the failure.
+  long the run and a run that fails halfway keeps every row written before the failure. Where the
+  process may use more than one CPU, the rows go as binary doubles through a pipe to a writer
+  process that formats them (the same text: ``repr`` of each float), so the run does not wait for
+  the formatting (~26 us per row of the default columns, a quarter of a 10 ms step).
 * :class:`MemoryRecorder` keeps the rows as numpy arrays for :class:`cosim.execution.Result`.
 """
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+import tempfile
 import time as _time
 from pathlib import Path
 from typing import List, Optional, Sequence
 
 import numpy as np
+
+from cosim.errors import CosimError
+
+#: The writer process of :class:`CsvRecorder`: rows of ``n`` doubles on stdin, appended to the file
+#: as text, each block flushed when it arrives. It ignores Ctrl-C: the master sends what it has
+#: and closes the pipe, and the writer ends when the pipe does.
+_WRITER = r"""
+import signal, sys
+from array import array
+signal.signal(signal.SIGINT, signal.SIG_IGN)
+path, n = sys.argv[1], int(sys.argv[2])
+size = 8 * n
+src = sys.stdin.buffer
+rest = b""
+with open(path, "a", encoding="utf-8", newline="") as f:
+    while True:
+        data = src.read1(1 << 20)
+        if not data:
+            break
+        data = rest + data
+        k = len(data) - len(data) % size
+        rest = data[k:]
+        v = array("d", data[:k]).tolist()
+        f.write("".join([",".join(map(repr, v[i:i + n])) + "\n" for i in range(0, len(v), n)]))
+        f.flush()
+sys.exit(3 if rest else 0)
+"""
+
+
+def _several_cpus() -> bool:
+    try:
+        return len(os.sched_getaffinity(0)) > 1
+    except AttributeError:  # not on Linux
+        return (os.cpu_count() or 1) > 1
 
 
 class Observer:
@@ -36,44 +77,115 @@ class Observer:
 
 
 class CsvRecorder(Observer):
-    """Stream rows to ``path``; flush every ``flush_rows`` rows or ``flush_seconds`` of wall time."""
+    """Stream rows to ``path``; flush every ``flush_rows`` rows or ``flush_seconds`` of wall time.
 
-    copies_row = True  # formatted at once
+    ``background``: format the rows in a writer process (True), in this one (False), or the first
+    where this process may use several CPUs (None). The file's text is the same either way; after
+    :meth:`close` it holds every row observed, also when the run failed halfway. A writer that fails
+    (a full disk, say) is reported as a :class:`CosimError` naming the file.
+    """
 
-    def __init__(self, path: Path | str, flush_rows: int = 500, flush_seconds: float = 1.0):
+    copies_row = True  # formatted, or copied into the block for the writer, at once
+
+    def __init__(self, path: Path | str, flush_rows: int = 500, flush_seconds: float = 1.0,
+                 background: Optional[bool] = None):
         self.path = Path(path)
         self.flush_rows = flush_rows
         self.flush_seconds = flush_seconds
+        self.background = (_several_cpus() and bool(sys.executable)) if background is None else background
         self._file = None
         self._buf: List[str] = []
         self._last = 0.0
         self.rows = 0
+        self._proc = None
+        self._block: Optional[np.ndarray] = None
+        self._n = 0
 
     def start(self, columns):
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file = open(self.path, "w", encoding="utf-8", newline="")
-        self._file.write(",".join(["time", *columns]) + "\n")
-        self._file.flush()
+        with open(self.path, "w", encoding="utf-8", newline="") as f:  # errors here, at once
+            f.write(",".join(["time", *columns]) + "\n")
+        if self.background:
+            try:
+                self._err = tempfile.TemporaryFile()
+                self._proc = subprocess.Popen([sys.executable, "-I", "-c", _WRITER, str(self.path),
+                                               str(len(columns) + 1)],
+                                              stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=self._err)
+                self._block = np.empty((self.flush_rows, len(columns) + 1))
+                self._n = 0
+            except OSError:  # no writer process here: format in this one
+                self._proc = None
+        if self._proc is None:
+            self._file = open(self.path, "a", encoding="utf-8", newline="")
         self._last = _time.monotonic()
 
     def observe(self, t, row):
-        self._buf.append(repr(t) + "," + ",".join(map(repr, row.tolist())) + "\n")
         self.rows += 1
+        if self._proc is not None:
+            b, i = self._block, self._n
+            b[i, 0] = t
+            b[i, 1:] = row
+            self._n = i + 1
+            if self._n == self.flush_rows or _time.monotonic() - self._last > self.flush_seconds:
+                self.flush()
+            return
+        self._buf.append(repr(t) + "," + ",".join(map(repr, row.tolist())) + "\n")
         if len(self._buf) >= self.flush_rows or _time.monotonic() - self._last > self.flush_seconds:
             self.flush()
 
     def flush(self):
-        if self._file is not None and self._buf:
-            self._file.write("".join(self._buf))
-            self._file.flush()
+        if self._proc is not None:
+            if self._n:
+                data, self._n = self._block[:self._n].tobytes(), 0
+                try:
+                    self._proc.stdin.write(data)
+                    self._proc.stdin.flush()
+                except OSError:
+                    self._writer_failed()
+        elif self._file is not None and self._buf:
+            try:
+                self._file.write("".join(self._buf))
+                self._file.flush()
+            except OSError as e:
+                raise CosimError(f"CSV file {self.path} cannot be written ({e})") from None
             self._buf.clear()
         self._last = _time.monotonic()
 
     def close(self):
-        if self._file is not None:
+        if self._proc is not None:
             self.flush()
-            self._file.close()
-            self._file = None
+            proc, self._proc = self._proc, None
+            if proc is not None:  # (flush ends a failed writer and raises)
+                try:
+                    proc.stdin.close()
+                except OSError:
+                    pass
+                if proc.wait() != 0:
+                    self._writer_failed(proc)
+                self._err.close()
+        if self._file is not None:
+            try:
+                self.flush()
+            finally:
+                self._file.close()
+                self._file = None
+
+    def _writer_failed(self, proc=None):
+        """End the writer and raise the error, with the last line it wrote to stderr."""
+        proc, self._proc = proc or self._proc, None
+        try:
+            proc.stdin.close()
+        except OSError:
+            pass
+        if proc.poll() is None:
+            proc.kill()
+        proc.wait()
+        self._err.seek(0)
+        lines = self._err.read().decode(errors="replace").strip().splitlines()
+        self._err.close()
+        why = lines[-1] if lines else f"exit status {proc.returncode}"
+        raise CosimError(f"CSV file {self.path}: the writer process failed ({why}); the file holds the rows "
+                         "it had written")
 
 
 class MemoryRecorder(Observer):
