@@ -5,7 +5,10 @@ from __future__ import annotations
 
 import ctypes
 import os
+import re
 import shutil
+import socket
+import tempfile
 import threading
 import zipfile
 from collections import deque
@@ -382,8 +385,11 @@ def unzip(path: Path) -> Tuple[str, bool]:
         hit = _UNZIPPED.get(key)
     if hit is not None and os.path.isdir(hit[0]):
         return hit[0], False
-    d = extract(str(path))
     pid = os.getpid()
+    if pid not in _SWEPT:
+        _SWEPT.add(pid)
+        sweep_stale_folders()
+    d = extract(str(path), unzipdir=tempfile.mkdtemp(prefix=f"{_PREFIX}{_host()}-{pid}-"))
     with _UNZIPPED_LOCK:
         hit = _UNZIPPED.get(key)
         if hit is not None and os.path.isdir(hit[0]):  # another thread was first: use its folder
@@ -398,6 +404,49 @@ def unzip(path: Path) -> Tuple[str, bool]:
                 Finalize(None, _remove_unzipped, exitpriority=0)
             return d, False
     return d, True
+
+
+#: unzipped folders are named ``hfv-cosim-fmu-<host>-<pid>-...`` in the temporary folder, so a
+#: process can find those left by a process of this host that was killed (see sweep_stale_folders)
+_PREFIX = "hfv-cosim-fmu-"
+_SWEPT: set = set()
+
+
+def _host() -> str:
+    return re.sub(r"[^A-Za-z0-9]", "_", socket.gethostname())[:40]
+
+
+def sweep_stale_folders(tmp: Optional[str] = None) -> List[str]:
+    """Remove the unzipped FMU folders that processes of this host left when they were killed (a
+    process removes its own when it exits; a killed one cannot). Folders of a process still alive,
+    of another host sharing the folder, or named otherwise are kept. Not on Windows (there is no
+    harmless check of whether a process lives). Called once per process, before its first unzip;
+    returns the folders removed."""
+    if os.name != "posix":
+        return []
+    tmp = tmp or tempfile.gettempdir()
+    mine = re.compile(re.escape(_PREFIX + _host()) + r"-(\d+)-")
+    removed = []
+    try:
+        names = os.listdir(tmp)
+    except OSError:
+        return []
+    for name in names:
+        m = mine.match(name)
+        if m is None:
+            continue
+        try:
+            os.kill(int(m.group(1)), 0)
+            continue  # alive (or another user's: not ours to judge)
+        except ProcessLookupError:
+            pass
+        except (PermissionError, OverflowError, ValueError):
+            continue
+        path = os.path.join(tmp, name)
+        shutil.rmtree(path, ignore_errors=True)
+        if not os.path.exists(path):
+            removed.append(path)
+    return removed
 
 
 def _remove_unzipped() -> None:

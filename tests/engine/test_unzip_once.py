@@ -90,3 +90,29 @@ def test_threads_unzipping_one_file_at_once_share_one_folder_that_stays(fmu_dir,
         t.join()
     assert len({d for d, _ in got}) == 1 and not any(own for _, own in got)
     assert os.path.isfile(os.path.join(got[0][0], "modelDescription.xml"))
+
+
+def test_folders_left_by_a_killed_process_are_swept(tmp_path):
+    """A killed run leaves its unzipped folders; the next process removes those of dead processes of
+    this host, and keeps the others."""
+    from cosim import fmu
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True).stdout.strip()
+    host = fmu._host()
+    stale = tmp_path / f"{fmu._PREFIX}{host}-{dead}-abc"
+    alive = tmp_path / f"{fmu._PREFIX}{host}-{os.getpid()}-abc"
+    other_host = tmp_path / f"{fmu._PREFIX}{host}x-{dead}-abc"
+    unrelated = tmp_path / f"tmp{dead}"
+    for d in (stale, alive, other_host, unrelated):
+        (d / "binaries").mkdir(parents=True)
+    removed = fmu.sweep_stale_folders(str(tmp_path))
+    assert removed == [str(stale)] and not stale.exists()
+    assert alive.is_dir() and other_host.is_dir() and unrelated.is_dir()
+
+
+def test_unzipped_folders_are_named_for_the_sweep(fmu_dir, tmp_path):
+    from cosim import fmu
+    path = tmp_path / "VelocityPid.fmu"
+    shutil.copy(fmu_dir / "VelocityPid.fmu", path)
+    d, _ = unzip(path)
+    assert os.path.basename(d).startswith(f"{fmu._PREFIX}{fmu._host()}-{os.getpid()}-")
