@@ -48,6 +48,12 @@ sys.exit(3 if rest else 0)
 """
 
 
+def _python_executable() -> bool:
+    """Whether ``sys.executable`` is a Python interpreter (an application embedding Python may set it
+    to itself)."""
+    return os.path.basename(sys.executable or "").lower().startswith(("python", "pypy"))
+
+
 def _several_cpus() -> bool:
     try:
         return len(os.sched_getaffinity(0)) > 1
@@ -92,7 +98,7 @@ class CsvRecorder(Observer):
         self.path = Path(path)
         self.flush_rows = flush_rows
         self.flush_seconds = flush_seconds
-        self.background = (_several_cpus() and bool(sys.executable)) if background is None else background
+        self.background = (_several_cpus() and _python_executable()) if background is None else background
         self._file = None
         self._buf: List[str] = []
         self._last = 0.0
