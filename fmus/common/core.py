@@ -394,8 +394,11 @@ class SlaveCore:
         if getter is False:
             return self._base_get_float(vrs)
         item, attr, one = getter
-        # outputs up to date: their values are those the evaluation just checked (self._good)
-        v = item(self._good) if item is not None and not self._dirty else attr(self)
+        if item is not None and not self._dirty:
+            # outputs up to date: the values the evaluation just checked (self._good), numbers the
+            # library reads as C doubles (PyFloat_AsDouble) with or without a float() here
+            return [item(self._good)] if one else list(item(self._good))
+        v = attr(self)
         return [float(v)] if one else list(map(float, v))
 
     def _real_getter(self, key: Tuple[int, ...]):

@@ -59,7 +59,7 @@ class VelocityPid(CoSimSlave):
         self.r = np.array([self.V, 0.0, 0.0])
         self.I = 0.0
         self.x_f = 0.0
-        self.x_f = self.r[0] - self.V  # no derivative kick at t = 0
+        self.x_f = float(self.r[0]) - self.V  # no derivative kick at t = 0 (a Python float, as I)
 
     def update_outputs(self):
         self.V_r = float(self.r[0])
