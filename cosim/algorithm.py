@@ -23,7 +23,9 @@ Schemes, at each communication point ``n`` of the slaves active at ``n``:
 """
 from __future__ import annotations
 
+import ctypes
 import math
+import operator
 from dataclasses import dataclass
 from enum import Enum
 from typing import Dict, List, NamedTuple, Optional, Protocol, Sequence, Tuple
@@ -169,6 +171,7 @@ class Algorithm:
         self.offsets = [sum(sizes[:i]) for i in range(m)]
         self.flat = np.zeros(sum(sizes))
         self.values = [self.flat[o:o + k] for o, k in zip(self.offsets, sizes)]
+        self._flat_view = memoryview(self.flat)  # flat's values one by one, as Python floats
         # connected inputs of each slave: input position -> (src slave, src output)
         self.sources: List[Dict[int, Tuple[int, int]]] = [dict() for _ in self.slaves]
         for ln in self.links:
@@ -287,22 +290,27 @@ class Algorithm:
         contiguous = idx == tuple(range(lo, lo + n))
         bind = getattr(slave, "bind_get", None)
         if bind is not None:
+            # the check: the sum of the values read (inf or nan if one is, or on overflow), over a
+            # memoryview of their memory (cheaper than a numpy reduction for a few values)
             if contiguous:
+                mem = memoryview(arr[lo:lo + n])
                 read = bind(idx, arr[lo:lo + n])
 
                 def get(t):
-                    v = read()
-                    x = v.dot(v)
+                    read()
+                    x = sum(mem)
                     if x - x != 0.0:
                         nonfinite(i, idx, t)
             else:
-                read = bind(idx, None)
+                buf = np.zeros(n)
+                mem = memoryview(buf)
+                read = bind(idx, buf)
                 where = np.array(idx, dtype=np.intp)
 
                 def get(t):
-                    v = read()
-                    arr[where] = v
-                    x = v.dot(v)
+                    read()
+                    arr[where] = buf
+                    x = sum(mem)
                     if x - x != 0.0:
                         nonfinite(i, idx, t)
             return get
@@ -326,12 +334,22 @@ class Algorithm:
         bind = getattr(slave, "bind_set", None)
         if bind is not None:
             write, buf = bind(op.idx)
-            src = np.array([self.offsets[s] + o for s, o in op.sources], dtype=np.intp)
-            flat = self.flat
+            src = [self.offsets[s] + o for s, o in op.sources]
+            # element copies through a memoryview and ctypes, cheaper than numpy's gather for a few
+            # values (each a Python float in between: exact)
+            flat = self._flat_view
+            if len(src) == 1:
+                one, k = memoryview(buf), src[0]
 
-            def put(t=None):
-                buf[:] = flat[src]
-                write()
+                def put(t=None):
+                    one[0] = flat[k]
+                    write()
+            else:
+                dst, gather = (ctypes.c_double * len(src)).from_buffer(buf), operator.itemgetter(*src)
+
+                def put(t=None):
+                    dst[:] = gather(flat)
+                    write()
             return put
         v, idx, sources = self.values, op.idx, op.sources
         return lambda t=None: slave.set(idx, [v[s][o] for s, o in sources])
