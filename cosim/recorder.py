@@ -48,6 +48,16 @@ sys.exit(3 if rest else 0)
 """
 
 
+def _grow_pipe(fd: int, size: int = 1 << 20) -> None:
+    """Make the pipe ``fd`` hold ``size`` bytes where the system allows it (Linux)."""
+    try:
+        import fcntl
+        if hasattr(fcntl, "F_SETPIPE_SZ"):
+            fcntl.fcntl(fd, fcntl.F_SETPIPE_SZ, size)
+    except (ImportError, OSError):
+        pass
+
+
 def _python_executable() -> bool:
     """Whether ``sys.executable`` is a Python interpreter (an application embedding Python may set it
     to itself)."""
@@ -117,7 +127,12 @@ class CsvRecorder(Observer):
                 self._proc = subprocess.Popen([sys.executable, "-I", "-c", _WRITER, str(self.path),
                                                str(len(columns) + 1)],
                                               stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=self._err)
-                self._block = np.empty((self.flush_rows, len(columns) + 1))
+                # blocks of at most 16 KiB, and where it can be set a 1 MiB pipe: a write then never
+                # waits for the writer to format what it sent before (with 500-row blocks, 144 KiB for
+                # the default columns, through Linux's 64 KiB pipe, the run waited ~10 ms per block)
+                _grow_pipe(self._proc.stdin.fileno())
+                self._block = np.empty((max(1, min(self.flush_rows, 2048 // (len(columns) + 1))),
+                                        len(columns) + 1))
                 self._n = 0
             except OSError:  # no writer process here: format in this one
                 self._proc = None
@@ -132,7 +147,7 @@ class CsvRecorder(Observer):
             b[i, 0] = t
             b[i, 1:] = row
             self._n = i + 1
-            if self._n == self.flush_rows or _time.monotonic() - self._last > self.flush_seconds:
+            if self._n == len(b) or _time.monotonic() - self._last > self.flush_seconds:
                 self.flush()
             return
         self._buf.append(repr(t) + "," + ",".join(map(repr, row.tolist())) + "\n")
