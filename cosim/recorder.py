@@ -93,7 +93,8 @@ class Observer:
 
 
 class CsvRecorder(Observer):
-    """Stream rows to ``path``; flush every ``flush_rows`` rows or ``flush_seconds`` of wall time.
+    """Stream rows to ``path``; flush every ``flush_rows`` rows (to a writer process: blocks of at
+    most 16 KiB) or ``flush_seconds`` of wall time.
 
     ``background``: format the rows in a writer process (True), in this one (False), or the first
     where this process may use several CPUs (None). The file's text is the same either way; after
@@ -136,6 +137,7 @@ class CsvRecorder(Observer):
                 self._n = 0
             except OSError:  # no writer process here: format in this one
                 self._proc = None
+                self._err.close()
         if self._proc is None:
             self._file = open(self.path, "a", encoding="utf-8", newline="")
         self._last = _time.monotonic()
@@ -176,14 +178,13 @@ class CsvRecorder(Observer):
         if self._proc is not None:
             self.flush()
             proc, self._proc = self._proc, None
-            if proc is not None:  # (flush ends a failed writer and raises)
-                try:
-                    proc.stdin.close()
-                except OSError:
-                    pass
-                if proc.wait() != 0:
-                    self._writer_failed(proc)
-                self._err.close()
+            try:
+                proc.stdin.close()
+            except OSError:
+                pass
+            if proc.wait() != 0:
+                self._writer_failed(proc)
+            self._err.close()
         if self._file is not None:
             try:
                 self.flush()
