@@ -115,6 +115,7 @@ class CsvRecorder(Observer):
         self._last = 0.0
         self.rows = 0
         self._proc = None
+        self._err = None  # the writer's stderr
         self._block: Optional[np.ndarray] = None
         self._n = 0
 
@@ -137,7 +138,8 @@ class CsvRecorder(Observer):
                 self._n = 0
             except OSError:  # no writer process here: format in this one
                 self._proc = None
-                self._err.close()
+                if self._err is not None:
+                    self._err.close()
         if self._proc is None:
             self._file = open(self.path, "a", encoding="utf-8", newline="")
         self._last = _time.monotonic()
