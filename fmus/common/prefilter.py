@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from functools import lru_cache
+from typing import Tuple
 
 import numpy as np
 
@@ -121,6 +122,11 @@ def step(state: np.ndarray, command: float, h: float, wn1: float, wn2: float, z:
     ndarray, shape (3,)
         The state after ``h`` seconds.
     """
+    return np.array(held_step(held(wn1, wn2, z, h), state, command))
+
+
+def held(wn1: float, wn2: float, z: float, h: float) -> tuple:
+    """``(Ad, (b0, b1, b2))``: :func:`discrete` with ``Bd`` as floats, for :func:`held_step`."""
     key = (wn1, wn2, z, h)
     hold = _HOLD.get(key)
     if hold is None:
@@ -128,11 +134,17 @@ def step(state: np.ndarray, command: float, h: float, wn1: float, wn2: float, z:
         hold = (Ad, tuple(Bd.tolist()))
         if len(_HOLD) < 64:
             _HOLD[key] = hold
+    return hold
+
+
+def held_step(hold: tuple, state: np.ndarray, command: float) -> Tuple[float, float, float]:
+    """:func:`step` as three floats, with the discretization ``hold`` of :func:`held` (a caller
+    that keeps it and writes the state into an array of its own)."""
     Ad, (b0, b1, b2) = hold
     # Ad @ state + Bd * command: the product by BLAS (Ad @ state rounds as Ad.dot(state)), the
     # elementwise products and sums in floats (the same IEEE operations numpy does), fewer calls
     a0, a1, a2 = Ad.dot(state).tolist()
-    return np.array((a0 + b0 * command, a1 + b1 * command, a2 + b2 * command))
+    return a0 + b0 * command, a1 + b1 * command, a2 + b2 * command
 
 
 #: (wn1, wn2, z, h) as given -> discrete(...): one dict look-up per step instead of four float

@@ -286,7 +286,7 @@ class Gndsc:
                                                         (p.x3_lo, p.x3_hi), (p.xdot1d_lo, p.xdot1d_hi),
                                                         (p.xdot3d_lo, p.xdot3d_hi))),
         )
-        self._hold = {}  # h -> (Ad, Bd, exp(-h/alpha2), exp(-h/alpha3)) of advance
+        self._hold = {}  # h -> (prefilter.held(...), exp(-h/alpha2), exp(-h/alpha3), h as a 0-d array)
 
     def _stacked(self):
         """What :meth:`evaluate` needs to treat both networks as one array: theta = [theta1, theta3]
@@ -628,18 +628,15 @@ class Gndsc:
         p = self.p
         hold = self._hold.get(h)
         if hold is None:
-            Ad, Bd = prefilter.discrete(float(p.wn1), float(p.wn2), float(p.zeta), float(h))
             # h also as a 0-d array: numpy multiplies by it as by the float, without converting a
             # Python scalar on every call (~0.5 us)
-            hold = (Ad, tuple(Bd.tolist()), math.exp(-h / p.alpha2), math.exp(-h / p.alpha3), np.array(h))
+            hold = (prefilter.held(p.wn1, p.wn2, p.zeta, h), math.exp(-h / p.alpha2), math.exp(-h / p.alpha3),
+                    np.array(h))
             if len(self._hold) < 64:
                 self._hold[h] = hold
-        Ad, (b0, b1, b2), e2, e3, h_arr = hold
+        zoh, e2, e3, h_arr = hold
         _, _, _, int_e_h, x2d, x3d, Wg1, Wg3, th1_hat, th3_hat = s[:self.W].tolist()
-        # prefilter.step, Ad r + Bd h_cmd: the product by BLAS as there, the sums in floats
-        r0, r1, r2 = Ad.dot(s[self.R]).tolist()
-        c = y.h_cmd
-        r0, r1, r2 = r0 + b0 * c, r1 + b1 * c, r2 + b2 * c
+        r0, r1, r2 = prefilter.held_step(zoh, s[self.R], y.h_cmd)
         n = s.copy()
         if ev.freeze_int or ev.freeze_adapt:  # BEYOND THE PAPER: anti-windup of the practical variant
             n[self.R] = (r0, r1, r2)
