@@ -127,7 +127,7 @@ class RbfStack:
         self._one = m
         self._pass[True] = tuple(np.append(a, v) for a, v in zip(self._pass[True], (0, 0.0, 0.0)))
         full = []
-        for first, sl, idx in self._gathers[True]:
+        for first, sl, idx in self._gathers.pop(True):  # (early() uses only _early_idx)
             if first:
                 full.append(idx)
                 continue
