@@ -33,6 +33,7 @@ an air-breathing hypersonic vehicle", J. Guid. Control Dyn. 30(3), 2007.
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 from typing import NamedTuple, Sequence, Tuple, Union
 
@@ -353,7 +354,8 @@ def integrate(state: Sequence[float], delta_e: float, Phi: float, H: float, dt_m
     """Integrate over a horizon ``H`` with the inputs held (zero-order hold).
 
     Takes ``n = substeps(H, dt_max)`` classical RK4 steps of exactly ``H/n``, so the result is the
-    state at ``t + H`` (no partial last step, no accumulated time).
+    state at ``t + H`` (no partial last step, no accumulated time). The steps run in the compiled
+    :data:`KERNEL` where it is built, with the same result to the bit, else in Python.
 
     Parameters
     ----------
@@ -378,6 +380,10 @@ def integrate(state: Sequence[float], delta_e: float, Phi: float, H: float, dt_m
     c = _coeffs(p)
     n = substeps(H, dt_max)
     dt = H / n
+    if KERNEL is not None and len(state) == 5:
+        x = KERNEL(*state, delta_e, Phi, dt, n, c)
+        if x is not None:
+            return x
     x0, x1, x2, x3, x4 = (float(v) for v in state)
     return _rk4_steps(x0, x1, x2, x3, x4, delta_e, Phi, dt, n, c)
 
@@ -418,6 +424,25 @@ def _rk4_steps(x0: float, x1: float, x2: float, x3: float, x4: float, delta_e: f
                               x3 + s6 * (k13 + 2.0 * (k23 + k33) + k43),
                               x4 + s6 * (k14 + 2.0 * (k24 + k34) + k44))
     return (x0, x1, x2, x3, x4)
+
+
+def _load_kernel():
+    """``steps`` of the compiled kernel ``_rk4`` (``_rk4.c``: :func:`_rk4_steps` in C, the same
+    operations in the same order, so the same bits), or None: not built (no C compiler at install),
+    not loadable here, or switched off by the environment variable ``HFV_COSIM_PURE_PYTHON=1``.
+    The kernel returns None wherever the Python code would raise or meet a non-finite value;
+    :func:`integrate` then runs the Python code, which raises or returns as it always did."""
+    if os.environ.get("HFV_COSIM_PURE_PYTHON", "") not in ("", "0"):
+        return None
+    try:
+        from . import _rk4
+    except ImportError:
+        return None
+    return _rk4.steps
+
+
+#: The compiled RK4 horizon in use, or None (the Python code of :func:`_rk4_steps`).
+KERNEL = _load_kernel()
 
 
 def trim(V: float = V_CRUISE, h: float = H_CRUISE, p: Params = NOMINAL,

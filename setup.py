@@ -1,0 +1,25 @@
+"""The optional C kernel of the plant's RK4 (fmus/hfv_plant/_rk4.c); everything else is in pyproject.toml.
+
+The kernel repeats the Python code's floating-point operations in their order, so it must be built
+without fused multiply-add or other rewrites: -ffp-contract=off -fno-builtin (GCC, Clang). A build
+that fails (no C compiler) is skipped: the plant then runs its Python code, same results.
+"""
+from setuptools import Extension, setup
+from setuptools.command.build_ext import build_ext
+
+STRICT_FP = ["-std=c99", "-ffp-contract=off", "-fno-builtin", "-fno-fast-math"]
+
+
+class StrictFpBuildExt(build_ext):
+    def build_extensions(self):
+        if self.compiler.compiler_type == "msvc":
+            for ext in self.extensions:
+                ext.extra_compile_args = ["/fp:strict"]
+        super().build_extensions()
+
+
+setup(
+    ext_modules=[Extension("fmus.hfv_plant._rk4", ["fmus/hfv_plant/_rk4.c"], py_limited_api=True,
+                           optional=True, extra_compile_args=STRICT_FP)],
+    cmdclass={"build_ext": StrictFpBuildExt},
+)
