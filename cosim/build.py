@@ -9,6 +9,11 @@ under the bundle's name; nothing on the host's path or in its ``sys.modules`` ca
 bundle, and a bundle stands in for nothing else. An FMI 3.0 bundle differs from an FMI 2.0 one only
 in its ``fmus/__init__.py`` (``FMI_VERSION = 3``, which selects the FMI 3.0 mapping of the same
 declarations, fmus/common/fmi3.py) and in its entry file's base class.
+
+Each bundled module also comes compiled for the building Python (``__pycache__/*.pyc``, checked by
+the hash of its source, see :func:`add_bytecode`): a host process on that Python version imports
+the bundle without compiling it (~0.4 billion instructions, about 0.1 s, per process that loads
+the three FMUs); another version, or an edited source, compiles the source as before.
 """
 from __future__ import annotations
 
@@ -16,11 +21,13 @@ import contextlib
 import io
 import json
 import os
+import py_compile
 import re
 import shutil
 import sys
 import tempfile
 import uuid
+import zipfile
 from pathlib import Path
 from typing import Optional
 
@@ -134,8 +141,41 @@ def build_fmus(out: Path | str | None = None, names=None, source: Path | str | N
             finally:
                 _forget(stage, name, package)
         built[name] = Path(path)
+        add_bytecode(path)  # resources/**/__pycache__: no compile of the bundle in the host
         add_documentation(path)  # documentation/index.html: what it is, its variables, its equations
     return built
+
+
+def add_bytecode(fmu: Path | str) -> int:
+    """Add to the FMU file the bytecode of every Python source under its ``resources/`` (the bundle,
+    the entry file, the copy of pythonfmu the builder puts there), compiled by this Python into
+    ``__pycache__/<module>.<cache tag>.pyc`` beside it. They are checked-hash pycs (PEP 552): an
+    importer of the same Python version uses one only while the source's hash is the one it was
+    compiled from, so an edited source is compiled again, never run stale; other versions ignore
+    them. pythonfmu's builder leaves ``__pycache__`` out, hence this step. Returns the number of
+    files added (0 where this Python keeps no bytecode cache)."""
+    tag = sys.implementation.cache_tag
+    if tag is None:
+        return 0
+    added = 0
+    with tempfile.TemporaryDirectory(prefix="hfv-cosim-pyc-") as tmp, \
+            zipfile.ZipFile(fmu, "a", zipfile.ZIP_DEFLATED) as z:
+        names = z.namelist()
+        have = set(names)
+        for source in names:
+            if not (source.startswith("resources/") and source.endswith(".py")):
+                continue
+            folder, _, file = source.rpartition("/")
+            member = f"{folder}/__pycache__/{file[:-3]}.{tag}.pyc"
+            if member in have:
+                continue
+            src, pyc = Path(tmp) / f"{added}.py", Path(tmp) / f"{added}.pyc"
+            src.write_bytes(z.read(source))
+            py_compile.compile(str(src), cfile=str(pyc), dfile=source, doraise=True,
+                               invalidation_mode=py_compile.PycInvalidationMode.CHECKED_HASH)
+            z.write(pyc, member)
+            added += 1
+    return added
 
 
 def default_fmu_dir(system_path, fmi_version: Optional[int] = None) -> Optional[Path]:
