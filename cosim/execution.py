@@ -175,9 +175,8 @@ class Execution:
             When an FMU fails or returns a non-finite output; the rows up to then are in ``out``.
         """
         r = self.resolved
-        # the CSV's formatting in a writer process pays for its start (~50 ms) from a few thousand rows
         rows = r.n_steps // r.rec_every + 1
-        csv = CsvRecorder(out, background=None if rows >= 2000 else False) if out is not None else None
+        csv = CsvRecorder(out, expected_rows=rows) if out is not None else None
         mem = MemoryRecorder() if keep else None
         obs: List[Observer] = [o for o in (csv, mem) if o is not None] + list(observers)
         loggers = Loggers()

@@ -386,8 +386,10 @@ def unzip(path: Path) -> Tuple[str, bool]:
     if hit is not None and os.path.isdir(hit[0]):
         return hit[0], False
     pid = os.getpid()
-    if pid not in _SWEPT:
+    with _UNZIPPED_LOCK:  # one sweep per process, also when threads unzip at once
+        first = pid not in _SWEPT
         _SWEPT.add(pid)
+    if first:
         sweep_stale_folders()
     d = extract(str(path), unzipdir=tempfile.mkdtemp(prefix=f"{_PREFIX}{_host()}-{pid}-"))
     with _UNZIPPED_LOCK:

@@ -92,12 +92,18 @@ class Observer:
         pass
 
 
+#: rows from which :class:`CsvRecorder` formats in a writer process by default
+BACKGROUND_MIN_ROWS = 2000
+
+
 class CsvRecorder(Observer):
     """Stream rows to ``path``; flush every ``flush_rows`` rows (to a writer process: blocks of at
     most 16 KiB) or ``flush_seconds`` of wall time.
 
     ``background``: format the rows in a writer process (True), in this one (False), or the first
-    where this process may use several CPUs (None). The file's text is the same either way; after
+    where this process may use several CPUs and the run is expected to have ``BACKGROUND_MIN_ROWS``
+    rows or more (None; ``expected_rows``, when known: the writer's start, ~50 ms, pays for itself
+    from a few thousand rows). The file's text is the same either way; after
     :meth:`close` it holds every row observed, also when the run failed halfway. A writer that fails
     (a full disk, say) is reported as a :class:`CosimError` naming the file.
     """
@@ -105,11 +111,14 @@ class CsvRecorder(Observer):
     copies_row = True  # formatted, or copied into the block for the writer, at once
 
     def __init__(self, path: Path | str, flush_rows: int = 500, flush_seconds: float = 1.0,
-                 background: Optional[bool] = None):
+                 background: Optional[bool] = None, expected_rows: Optional[int] = None):
         self.path = Path(path)
         self.flush_rows = flush_rows
         self.flush_seconds = flush_seconds
-        self.background = (_several_cpus() and _python_executable()) if background is None else background
+        if background is None:
+            background = ((expected_rows is None or expected_rows >= BACKGROUND_MIN_ROWS)
+                          and _several_cpus() and _python_executable())
+        self.background = background
         self._file = None
         self._buf: List[str] = []
         self._last = 0.0

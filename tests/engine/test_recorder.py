@@ -120,3 +120,33 @@ def test_an_observer_that_fails_at_close_fails_the_run(mocks, tmp_path):
     with pytest.raises(CosimError, match="recording the result failed: disk full"):
         cosim.run(ssd, out=out, observers=[_FailsOnClose()])
     assert len(read_csv(out)[1]) == 11  # the CSV was closed all the same
+
+
+def test_writer_process_policy_in_one_place(monkeypatch, tmp_path):
+    from cosim import recorder
+    monkeypatch.setattr(recorder, "_several_cpus", lambda: True)
+    monkeypatch.setattr(recorder, "_python_executable", lambda: True)
+    n = recorder.BACKGROUND_MIN_ROWS
+    assert CsvRecorder(tmp_path / "a.csv", expected_rows=n - 1).background is False
+    assert CsvRecorder(tmp_path / "a.csv", expected_rows=n).background is True
+    assert CsvRecorder(tmp_path / "a.csv").background is True  # rows unknown: the CPUs decide
+    assert CsvRecorder(tmp_path / "a.csv", expected_rows=10, background=True).background is True
+    monkeypatch.setattr(recorder, "_several_cpus", lambda: False)
+    assert CsvRecorder(tmp_path / "a.csv", expected_rows=10 * n).background is False
+
+
+def test_run_tells_the_recorder_its_row_count(mocks, tmp_path, monkeypatch):
+    seen = []
+
+    class Spy(CsvRecorder):
+        def __init__(self, path, **kw):
+            seen.append(kw.get("expected_rows"))
+            super().__init__(path, **kw)
+
+    monkeypatch.setattr(execution, "CsvRecorder", Spy)
+    ssd = write_system(tmp_path / "loop.ssd",
+                       {"integ": mocks / "MockIntegrator.fmu", "gain": mocks / "MockGain.fmu"},
+                       ["integ.x -> gain.u", "gain.y -> integ.u"], [("gain", "k", -2.0, "Real")],
+                       stop=1.0, step=0.1)
+    cosim.run(ssd, out=tmp_path / "r.csv")
+    assert seen == [11]  # 10 steps of 0.1 s: 11 rows
