@@ -187,6 +187,59 @@ def bundle_imports(fmu: Path, stdlib: Sequence[str]) -> tuple:
     return model, sorted(n for n in needed if n not in shipped and n not in std)
 
 
+_LOAD_EXTENSION = r"""
+import importlib.util, sys
+spec = importlib.util.spec_from_file_location("_rk4", sys.argv[1])
+m = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(m)
+print("ok" if callable(getattr(m, "steps", None)) else "no steps()")
+"""
+
+
+def speedups(fmus: Sequence[Path], python: str, info: dict) -> List[str]:
+    """Lines on what makes the FMUs faster in ``python`` (never a problem: without them the FMUs
+    compute the same, more slowly): the bytecode they carry for its version, and whether the
+    plant's compiled RK4 kernel loads in it."""
+    ver = tuple(info["version"])
+    tag = f"{info['implementation']}-{ver[0]}{ver[1]}"
+    out = []
+    tags, kernel = set(), None
+    for fmu in fmus:
+        try:
+            with zipfile.ZipFile(fmu) as z:
+                for n in z.namelist():
+                    if n.startswith("resources/") and "/__pycache__/" in n and n.endswith(".pyc"):
+                        tags.add(n.rsplit(".", 2)[-2])
+                    elif n.startswith("resources/") and "/hfv_plant/_rk4" in n and n.endswith(".so") and kernel is None:
+                        kernel = (fmu, n)
+        except (OSError, zipfile.BadZipFile):
+            continue
+    vtext = ".".join(map(str, ver))
+    if tag in tags:
+        out.append(f"bytecode: the FMUs carry {tag} bytecode: Python {vtext} imports their code without compiling it")
+    else:
+        out.append(f"bytecode: the FMUs carry {', '.join(sorted(tags)) or 'none'}: Python {vtext} compiles their "
+                   "sources at each load (a slower start, the same results)")
+    if kernel is None:
+        out.append("plant kernel: HfvPlant.fmu has none (built without a C compiler): the plant's RK4 runs in "
+                   "Python (the same results, slower)")
+        return out
+    fmu, member = kernel
+    with tempfile.TemporaryDirectory(prefix="hfv-doctor-kernel-") as tmp:
+        so = Path(tmp) / Path(member).name
+        with zipfile.ZipFile(fmu) as z:
+            so.write_bytes(z.read(member))
+        p = subprocess.run([python, "-c", _LOAD_EXTENSION, str(so)], capture_output=True, text=True,
+                           cwd=tempfile.gettempdir())
+    if p.returncode == 0 and p.stdout.strip() == "ok":
+        out.append(f"plant kernel: {Path(member).name} loads in Python {vtext}: the plant's RK4 runs compiled")
+    else:
+        why = (p.stderr.strip().splitlines() or [p.stdout.strip() or "?"])[-1]
+        out.append(f"plant kernel: {Path(member).name} does not load in Python {vtext} ({why}): the plant's RK4 "
+                   "runs in Python (the same results, slower)")
+    return out
+
+
 def run_check(host: Path, fmu: Path, env: Dict[str, str], timeout: float = 300.0) -> Optional[str]:
     """Load, instantiate, step and free ``fmu`` (a .fmu, extracted here) in the C host; None when it
     worked, else a one-line reason."""
@@ -291,6 +344,8 @@ def diagnose(fmu_dir: Path | str, python: Optional[str] = None) -> Report:
                       f"{base[m].get('error')}; install it with '{python} -m pip install {m}'")
     if extra:
         r.env["PYTHONPATH"] = os.pathsep.join(extra)
+    for line in speedups(fmus, python, info):
+        r.say(line)
 
     # a real load-step-free of each FMU in a C host, in the proposed environment
     if lib is not None and fmus:

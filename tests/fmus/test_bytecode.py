@@ -51,10 +51,12 @@ def _load(fmu, action):
     return json.loads(r.stdout.strip().splitlines()[-1])
 
 
+@pytest.mark.parametrize("fmi", [2, 3])
 @pytest.mark.parametrize("model", MODELS)
-def test_every_source_has_checked_hash_bytecode(fmu_dir, model):
+def test_every_source_has_checked_hash_bytecode(request, model, fmi):
+    folder = request.getfixturevalue("fmu_dir" if fmi == 2 else "fmu3_dir")
     tag = sys.implementation.cache_tag
-    with zipfile.ZipFile(fmu_dir / f"{model}.fmu") as z:
+    with zipfile.ZipFile(folder / f"{model}.fmu") as z:
         names = set(z.namelist())
         sources = [n for n in names if n.startswith("resources/") and n.endswith(".py")]
         assert any("/hfv_cosim_" in n for n in sources) and f"resources/{model}.py" in sources

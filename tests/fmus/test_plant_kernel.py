@@ -10,7 +10,9 @@ import random
 import shutil
 import subprocess
 import sys
+import sysconfig
 import zipfile
+from pathlib import Path
 
 import pytest
 
@@ -31,6 +33,8 @@ def test_kernel_is_built_where_a_compiler_is():
         pytest.skip("switched off by HFV_COSIM_PURE_PYTHON")
     if sys.platform != "linux" or shutil.which("cc") is None:
         pytest.skip("no C compiler here: the plant runs its Python code")
+    if not Path(sysconfig.get_paths()["include"], "Python.h").is_file():
+        pytest.skip("no Python headers here: the plant runs its Python code")
     assert KERNEL is not None, ("fmus/hfv_plant/_rk4.c was not built although a C compiler is on PATH: "
                                 "reinstall with `pip install -e .` and read its build output")
 

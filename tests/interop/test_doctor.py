@@ -3,6 +3,7 @@ import glob
 import shutil
 import subprocess
 import sys
+import zipfile
 
 import pytest
 
@@ -29,6 +30,7 @@ def test_ok_prints_the_environment_and_loads_every_fmu(fmu_dir):
     assert any(x.startswith("module numpy (imported by HfvPlant, GndscController, VelocityPid): ") for x in out)
     v = sys.version_info
     assert any(x.startswith(f"Python the FMUs embed: CPython {v.major}.{v.minor}.{v.micro} ") for x in out)
+    assert any(x.startswith("bytecode: ") for x in out) and any(x.startswith("plant kernel: ") for x in out)
     assert out[-1] == "ok: the FMUs run in this environment"
 
 
@@ -131,3 +133,35 @@ def test_installed_wheel_builds_runs_and_doctors_outside_the_source_tree(tmp_pat
                        timeout=600)
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
     assert r.stdout.splitlines()[-1] == "ok: the FMUs run in this environment"
+
+
+def _rewrite(src, dest, change):
+    """Copy FMU ``src`` to ``dest`` with each member's bytes passed through ``change(name, data)``
+    (None drops the member)."""
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dest, "w", zipfile.ZIP_DEFLATED) as zout:
+        for item in zin.infolist():
+            data = change(item.filename, zin.read(item.filename))
+            if data is not None:
+                zout.writestr(item, data)
+    return dest
+
+
+def test_speedups_are_reported_as_lines_not_problems(fmu_dir, tmp_path):
+    from fmus.hfv_plant import model
+    info = doctor.python_info(sys.executable)
+    tag = sys.implementation.cache_tag
+    fmus = [fmu_dir / f for f in doctor.FMU_FILES]
+    lines = doctor.speedups(fmus, sys.executable, info)
+    assert lines[0].startswith(f"bytecode: the FMUs carry {tag} bytecode: ") and "without compiling" in lines[0]
+    if model.KERNEL is not None:
+        assert lines[1].startswith("plant kernel: _rk4") and lines[1].endswith("runs compiled"), lines
+        # a kernel this Python cannot load, and FMUs without bytecode
+        broken = _rewrite(fmu_dir / "HfvPlant.fmu", tmp_path / "HfvPlant.fmu",
+                          lambda n, d: b"not an ELF file" if "/_rk4" in n and n.endswith(".so") else
+                          (None if "__pycache__" in n else d))
+        lines = doctor.speedups([broken], sys.executable, info)
+        assert lines[0].startswith("bytecode: the FMUs carry none: ") and "compiles their sources" in lines[0]
+        assert "does not load in Python" in lines[1] and lines[1].endswith("(the same results, slower)"), lines
+    none = _rewrite(fmu_dir / "HfvPlant.fmu", tmp_path / "none.fmu",
+                    lambda n, d: None if "/_rk4" in n and n.endswith(".so") else d)
+    assert "has none" in doctor.speedups([none], sys.executable, info)[1]
