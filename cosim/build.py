@@ -219,7 +219,8 @@ def ensure_fmus(system: System, fmu_dir: Optional[Path], check_stale: bool = Fal
         return
     fmu_dir = Path(fmu_dir)
     root = Path(fmus.__file__).resolve().parent
-    newest = max((p.stat().st_mtime for p in root.rglob("*.py")), default=0.0) if check_stale else 0.0
+    newest = max((p.stat().st_mtime for p in root.rglob("*") if p.suffix in (".py", ".so", ".pyd")),
+                 default=0.0) if check_stale else 0.0  # the sources and the compiled kernel
     need = []
     for c in system.components:
         model = Path(c.source).stem

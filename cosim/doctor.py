@@ -221,8 +221,8 @@ def speedups(fmus: Sequence[Path], python: str, info: dict) -> List[str]:
         out.append(f"bytecode: the FMUs carry {', '.join(sorted(tags)) or 'none'}: Python {vtext} compiles their "
                    "sources at each load (a slower start, the same results)")
     if kernel is None:
-        out.append("plant kernel: HfvPlant.fmu has none (built without a C compiler): the plant's RK4 runs in "
-                   "Python (the same results, slower)")
+        out.append("plant kernel: HfvPlant.fmu has none (built without a C compiler, or by an older hfv-cosim: "
+                   "'hfv-cosim build' makes new FMUs): the plant's RK4 runs in Python (the same results, slower)")
         return out
     fmu, member = kernel
     with tempfile.TemporaryDirectory(prefix="hfv-doctor-kernel-") as tmp:
