@@ -22,4 +22,5 @@ setup(
     ext_modules=[Extension("fmus.hfv_plant._rk4", ["fmus/hfv_plant/_rk4.c"], py_limited_api=True,
                            optional=True, extra_compile_args=STRICT_FP)],
     cmdclass={"build_ext": StrictFpBuildExt},
+    options={"bdist_wheel": {"py_limited_api": "cp310"}},  # one wheel for CPython 3.10 and newer
 )
