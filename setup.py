@@ -1,8 +1,9 @@
-"""The optional C kernel of the plant's RK4 (fmus/hfv_plant/_rk4.c); everything else is in pyproject.toml.
+"""The optional C kernels (fmus/hfv_plant/_rk4.c: the plant's RK4; fmus/gndsc_controller/_arrays.c:
+the controller's elementwise array steps); everything else is in pyproject.toml.
 
-The kernel repeats the Python code's floating-point operations in their order, so it must be built
+Each kernel repeats the Python code's floating-point operations in their order, so it must be built
 without fused multiply-add or other rewrites: -ffp-contract=off -fno-builtin (GCC, Clang). A build
-that fails (no C compiler) is skipped: the plant then runs its Python code, same results.
+that fails (no C compiler) is skipped: the Python code then runs, same results.
 """
 from setuptools import Extension, setup
 from setuptools.command.build_ext import build_ext
@@ -20,7 +21,9 @@ class StrictFpBuildExt(build_ext):
 
 setup(
     ext_modules=[Extension("fmus.hfv_plant._rk4", ["fmus/hfv_plant/_rk4.c"], py_limited_api=True,
-                           optional=True, extra_compile_args=STRICT_FP)],
+                           optional=True, extra_compile_args=STRICT_FP),
+                 Extension("fmus.gndsc_controller._arrays", ["fmus/gndsc_controller/_arrays.c"],
+                           py_limited_api=True, optional=True, extra_compile_args=STRICT_FP)],
     cmdclass={"build_ext": StrictFpBuildExt},
     options={"bdist_wheel": {"py_limited_api": "cp310"}},  # one wheel for CPython 3.10 and newer
 )

@@ -189,54 +189,67 @@ def bundle_imports(fmu: Path, stdlib: Sequence[str]) -> tuple:
 
 _LOAD_EXTENSION = r"""
 import importlib.util, sys
-spec = importlib.util.spec_from_file_location("_rk4", sys.argv[1])
+spec = importlib.util.spec_from_file_location(sys.argv[2], sys.argv[1])
 m = importlib.util.module_from_spec(spec)
 spec.loader.exec_module(m)
-print("ok" if callable(getattr(m, "steps", None)) else "no steps()")
+print("ok" if callable(getattr(m, sys.argv[3], None)) else "no " + sys.argv[3] + "()")
 """
+
+#: the compiled kernels: (label, FMU, folder of the bundle, module, a function it has)
+KERNELS = (("plant kernel", "HfvPlant.fmu", "hfv_plant", "_rk4", "steps", "the plant's RK4"),
+           ("controller kernel", "GndscController.fmu", "gndsc_controller", "_arrays", "gather",
+            "the controller's array steps"))
 
 
 def speedups(fmus: Sequence[Path], python: str, info: dict) -> List[str]:
     """Lines on what makes the FMUs faster in ``python`` (never a problem: without them the FMUs
-    compute the same, more slowly): the bytecode they carry for its version, and whether the
-    plant's compiled RK4 kernel loads in it."""
+    compute the same, more slowly): the bytecode they carry for its version, and whether each
+    compiled kernel loads in it."""
     ver = tuple(info["version"])
     tag = f"{info['implementation']}-{ver[0]}{ver[1]}"
+    vtext = ".".join(map(str, ver))
     out = []
-    tags, kernel = set(), None
+    tags = set()
+    members: Dict[str, tuple] = {}
     for fmu in fmus:
         try:
             with zipfile.ZipFile(fmu) as z:
                 for n in z.namelist():
-                    if n.startswith("resources/") and "/__pycache__/" in n and n.endswith(".pyc"):
+                    if not n.startswith("resources/"):
+                        continue
+                    if "/__pycache__/" in n and n.endswith(".pyc"):
                         tags.add(n.rsplit(".", 2)[-2])
-                    elif n.startswith("resources/") and "/hfv_plant/_rk4" in n and n.endswith(".so") and kernel is None:
-                        kernel = (fmu, n)
+                    for label, file, folder, module, _, _ in KERNELS:
+                        if (fmu.name == file and f"/{folder}/{module}" in n and n.endswith(".so")
+                                and label not in members):
+                            members[label] = (fmu, n)
         except (OSError, zipfile.BadZipFile):
             continue
-    vtext = ".".join(map(str, ver))
     if tag in tags:
         out.append(f"bytecode: the FMUs carry {tag} bytecode: Python {vtext} imports their code without compiling it")
     else:
         out.append(f"bytecode: the FMUs carry {', '.join(sorted(tags)) or 'none'}: Python {vtext} compiles their "
                    "sources at each load (a slower start, the same results)")
-    if kernel is None:
-        out.append("plant kernel: HfvPlant.fmu has none (built without a C compiler, or by an older hfv-cosim: "
-                   "'hfv-cosim build' makes new FMUs): the plant's RK4 runs in Python (the same results, slower)")
-        return out
-    fmu, member = kernel
-    with tempfile.TemporaryDirectory(prefix="hfv-doctor-kernel-") as tmp:
-        so = Path(tmp) / Path(member).name
-        with zipfile.ZipFile(fmu) as z:
-            so.write_bytes(z.read(member))
-        p = subprocess.run([python, "-c", _LOAD_EXTENSION, str(so)], capture_output=True, text=True,
-                           cwd=tempfile.gettempdir())
-    if p.returncode == 0 and p.stdout.strip() == "ok":
-        out.append(f"plant kernel: {Path(member).name} loads in Python {vtext}: the plant's RK4 runs compiled")
-    else:
-        why = (p.stderr.strip().splitlines() or [p.stdout.strip() or "?"])[-1]
-        out.append(f"plant kernel: {Path(member).name} does not load in Python {vtext} ({why}): the plant's RK4 "
-                   "runs in Python (the same results, slower)")
+    for label, file, folder, module, fn, what in KERNELS:
+        if not any(f.name == file for f in fmus):
+            continue
+        if label not in members:
+            out.append(f"{label}: {file} has none (built without a C compiler, or by an older hfv-cosim: "
+                       f"'hfv-cosim build' makes new FMUs): {what} in Python (the same results, slower)")
+            continue
+        fmu, member = members[label]
+        with tempfile.TemporaryDirectory(prefix="hfv-doctor-kernel-") as tmp:
+            so = Path(tmp) / Path(member).name
+            with zipfile.ZipFile(fmu) as z:
+                so.write_bytes(z.read(member))
+            p = subprocess.run([python, "-c", _LOAD_EXTENSION, str(so), module, fn], capture_output=True,
+                               text=True, cwd=tempfile.gettempdir())
+        if p.returncode == 0 and p.stdout.strip() == "ok":
+            out.append(f"{label}: {Path(member).name} loads in Python {vtext}: {what} compiled")
+        else:
+            why = (p.stderr.strip().splitlines() or [p.stdout.strip() or "?"])[-1]
+            out.append(f"{label}: {Path(member).name} does not load in Python {vtext} ({why}): {what} "
+                       "in Python (the same results, slower)")
     return out
 
 

@@ -25,7 +25,7 @@ from typing import Callable, Optional, Tuple
 import numpy as np
 
 from ..common import prefilter
-from .rbf import RbfGrid, RbfStack
+from .rbf import ARRAYS, RbfGrid, RbfStack
 from .switching import switch_function
 from ..hfv_plant.model import PlantParams
 
@@ -314,6 +314,10 @@ class Gndsc:
         self._dw_coef1, self._dw_coef3 = self._dw_coef[:n1], self._dw_coef[n1:]
 
     def _dw(self, w: np.ndarray, theta: np.ndarray, coef1: float, coef3: float) -> np.ndarray:
+        if ARRAYS is not None:  # the statements below, element by element in C
+            dw = np.empty(len(theta))
+            ARRAYS.rates(dw, theta, w, self._dw_d, self._dw_g, self.nn1.size, coef1, coef3)
+            return dw
         self._dw_coef1.fill(coef1)
         self._dw_coef3.fill(coef3)
         dw = theta * self._dw_coef
@@ -637,8 +641,8 @@ class Gndsc:
         zoh, e2, e3, h_arr = hold
         _, _, _, int_e_h, x2d, x3d, Wg1, Wg3, th1_hat, th3_hat = s[:self.W].tolist()
         r0, r1, r2 = prefilter.held_step(zoh, s[self.R], y.h_cmd)
-        n = s.copy()
         if ev.freeze_int or ev.freeze_adapt:  # BEYOND THE PAPER: anti-windup of the practical variant
+            n = s.copy()
             n[self.R] = (r0, r1, r2)
             return self._advance_frozen(n, s, ev, h, e2, e3)
         if p.design == INDIRECT:
@@ -647,8 +651,14 @@ class Gndsc:
         else:
             th1_hat = th1_hat + h * ev.dth1
             th3_hat = th3_hat + h * ev.dth3
-        n[:self.W] = (r0, r1, r2, int_e_h + h * ev.e_h, ev.x2c + (x2d - ev.x2c) * e2,
-                      ev.x3c + (x3d - ev.x3c) * e3, Wg1, Wg3, th1_hat, th3_hat)
+        head = (r0, r1, r2, int_e_h + h * ev.e_h, ev.x2c + (x2d - ev.x2c) * e2,
+                ev.x3c + (x3d - ev.x3c) * e3, Wg1, Wg3, th1_hat, th3_hat)
+        if ev.dw is not None and ARRAYS is not None:  # the statements below, element by element in C
+            n = np.empty(len(s))
+            ARRAYS.euler(n, s, ev.dw, h, head)
+            return n
+        n = s.copy()
+        n[:self.W] = head
         if ev.dw is not None:
             n[self.W:] += h_arr * ev.dw  # the sums of dw1 and dw3 apart, in one array
             return n

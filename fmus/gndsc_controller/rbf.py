@@ -13,6 +13,11 @@ from typing import Sequence
 
 import numpy as np
 
+from ..common.kernels import load
+
+#: the compiled elementwise steps (``_arrays.c``), or None: the numpy statements below
+ARRAYS = load("_arrays", __package__)
+
 
 class RbfGrid:
     """theta(xbar) for a tensor grid with ``nodes[d]`` centres along normalized input d."""
@@ -135,6 +140,7 @@ class RbfStack:
             row[sl] = idx
             full.append(row)
         self._early_idx = full
+        self._early_idx_t = tuple(full)
 
     def _local(self, g: int, d: int) -> np.ndarray:
         """Grid g's gather index of its input d, relative to that input's own 1-D factors."""
@@ -152,6 +158,16 @@ class RbfStack:
     def early(self, values: Sequence[float]) -> np.ndarray:
         """The stacked basis from the early inputs (complete when every input is early)."""
         where, c, nk = self._pass[True]
+        if ARRAYS is not None:  # the statements below, element by element in C
+            d = np.empty(len(where))
+            ARRAYS.factors(values if type(values) is tuple else tuple(values), where, c, nk, d)
+            e = np.exp(d)
+            e[self._one] = 1.0
+            theta = np.empty(self.size)
+            ARRAYS.gather(theta, e, self._early_idx_t)
+            if self._scaled and self._pass[False] is None:
+                self._scale(theta)
+            return theta
         d = np.array(values, dtype=float)[where]  # as _factors, inlined
         d -= c
         d *= d

@@ -33,7 +33,6 @@ an air-breathing hypersonic vehicle", J. Guid. Control Dyn. 30(3), 2007.
 from __future__ import annotations
 
 import math
-import os
 from dataclasses import dataclass
 from typing import NamedTuple, Sequence, Tuple, Union
 
@@ -428,17 +427,13 @@ def _rk4_steps(x0: float, x1: float, x2: float, x3: float, x4: float, delta_e: f
 
 def _load_kernel():
     """``steps`` of the compiled kernel ``_rk4`` (``_rk4.c``: :func:`_rk4_steps` in C, the same
-    operations in the same order, so the same bits), or None: not built (no C compiler at install),
-    not loadable here, or switched off by the environment variable ``HFV_COSIM_PURE_PYTHON=1``.
+    operations in the same order, so the same bits), or None (see :mod:`fmus.common.kernels`).
     The kernel returns None wherever the Python code would raise or meet a non-finite value;
     :func:`integrate` then runs the Python code, which raises or returns as it always did."""
-    if os.environ.get("HFV_COSIM_PURE_PYTHON", "") not in ("", "0"):
-        return None
-    try:
-        from . import _rk4
-    except ImportError:
-        return None
-    return _rk4.steps
+    from ..common.kernels import load
+
+    k = load("_rk4", __package__)
+    return None if k is None else k.steps
 
 
 #: The compiled RK4 horizon in use, or None (the Python code of :func:`_rk4_steps`).

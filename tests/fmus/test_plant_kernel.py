@@ -109,15 +109,17 @@ def test_the_plant_fmu_carries_the_kernel(fmu_dir):
 
 @needs_kernel
 @pytest.mark.slow
-def test_fmus_with_and_without_the_kernel_write_the_same_bytes(fmu_dir, tmp_path):
-    # the whole closed loop through the FMUs, once with the kernel and once with the Python code
+def test_fmus_with_and_without_the_kernels_write_the_same_bytes(fmu_dir, tmp_path):
+    # the whole closed loop through the FMUs, once with both kernels (plant, controller) and once
+    # with the Python code
     out = {}
     for label, env in (("kernel", {}), ("python", {"HFV_COSIM_PURE_PYTHON": "1"})):
         csv = tmp_path / f"{label}.csv"
         code = ("import sys; from pathlib import Path; from cosim import execution; "
                 f"execution.run(fmu_dir=Path({str(fmu_dir)!r}), step=0.01, stop=5.0, build=False, "
                 f"out={str(csv)!r}, keep=False); "
-                "print(sorted({m.KERNEL is not None for n, m in sys.modules.items() if n.endswith('hfv_plant.model')}))")
+                "print(sorted({m.KERNEL is not None for n, m in sys.modules.items() if n.endswith('hfv_plant.model')}"
+                " | {m.ARRAYS is not None for n, m in sys.modules.items() if n.endswith('gndsc_controller.rbf')}))")
         r = subprocess.run([sys.executable, "-c", code], env={**os.environ, **env}, capture_output=True, text=True)
         assert r.returncode == 0, r.stderr
         assert r.stdout.split()[-1] == ("[True]" if label == "kernel" else "[False]"), r.stdout

@@ -31,6 +31,7 @@ def test_ok_prints_the_environment_and_loads_every_fmu(fmu_dir):
     v = sys.version_info
     assert any(x.startswith(f"Python the FMUs embed: CPython {v.major}.{v.minor}.{v.micro} ") for x in out)
     assert any(x.startswith("bytecode: ") for x in out) and any(x.startswith("plant kernel: ") for x in out)
+    assert any(x.startswith("controller kernel: ") for x in out)
     assert out[-1] == "ok: the FMUs run in this environment"
 
 
@@ -147,21 +148,26 @@ def _rewrite(src, dest, change):
 
 
 def test_speedups_are_reported_as_lines_not_problems(fmu_dir, tmp_path):
+    from fmus.gndsc_controller import rbf
     from fmus.hfv_plant import model
     info = doctor.python_info(sys.executable)
     tag = sys.implementation.cache_tag
     fmus = [fmu_dir / f for f in doctor.FMU_FILES]
     lines = doctor.speedups(fmus, sys.executable, info)
     assert lines[0].startswith(f"bytecode: the FMUs carry {tag} bytecode: ") and "without compiling" in lines[0]
-    if model.KERNEL is not None:
-        assert lines[1].startswith("plant kernel: _rk4") and lines[1].endswith("runs compiled"), lines
+    if model.KERNEL is not None and rbf.ARRAYS is not None:
+        assert lines[1].startswith("plant kernel: _rk4") and lines[1].endswith(" compiled"), lines
+        assert lines[2].startswith("controller kernel: _arrays") and lines[2].endswith(" compiled"), lines
         # a kernel this Python cannot load, and FMUs without bytecode
         broken = _rewrite(fmu_dir / "HfvPlant.fmu", tmp_path / "HfvPlant.fmu",
                           lambda n, d: b"not an ELF file" if "/_rk4" in n and n.endswith(".so") else
                           (None if "__pycache__" in n else d))
         lines = doctor.speedups([broken], sys.executable, info)
         assert lines[0].startswith("bytecode: the FMUs carry none: ") and "compiles their sources" in lines[0]
+        assert len(lines) == 2  # the controller's line only with GndscController.fmu
         assert "does not load in Python" in lines[1] and lines[1].endswith("(the same results, slower)"), lines
-    none = _rewrite(fmu_dir / "HfvPlant.fmu", tmp_path / "none.fmu",
-                    lambda n, d: None if "/_rk4" in n and n.endswith(".so") else d)
-    assert "has none" in doctor.speedups([none], sys.executable, info)[1]
+    (tmp_path / "none").mkdir()
+    none = _rewrite(fmu_dir / "GndscController.fmu", tmp_path / "none" / "GndscController.fmu",
+                    lambda n, d: None if "/_arrays" in n and n.endswith(".so") else d)
+    lines = doctor.speedups([none], sys.executable, info)
+    assert lines[1].startswith("controller kernel: GndscController.fmu has none"), lines
