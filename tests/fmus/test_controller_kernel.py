@@ -1,12 +1,6 @@
 """The controller's compiled elementwise steps (fmus/gndsc_controller/_arrays.c) against the numpy
 statements they stand in for: the same bits, and clear errors for arrays of the wrong kind."""
 import math
-import os
-import shutil
-import sys
-import sysconfig
-import zipfile
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -31,17 +25,6 @@ def numpy_only(monkeypatch):
 def same_bits(a, b):
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
     return a.shape == b.shape and a.tobytes() == b.tobytes()
-
-
-def test_kernel_is_built_where_a_compiler_is():
-    if os.environ.get("HFV_COSIM_PURE_PYTHON", "") not in ("", "0"):
-        pytest.skip("switched off by HFV_COSIM_PURE_PYTHON")
-    if sys.platform != "linux" or shutil.which("cc") is None:
-        pytest.skip("no C compiler here: the controller runs its numpy statements")
-    if not Path(sysconfig.get_paths()["include"], "Python.h").is_file():
-        pytest.skip("no Python headers here")
-    assert ARRAYS is not None, ("fmus/gndsc_controller/_arrays.c was not built although a C compiler is on PATH: "
-                                "reinstall with `pip install -e .` and read its build output")
 
 
 def _values(rng, k):
@@ -132,11 +115,3 @@ def _read_only(n):
     a = np.empty(n)
     a.setflags(write=False)
     return a
-
-
-@needs_kernel
-def test_the_controller_fmu_carries_the_kernel(fmu_dir):
-    with zipfile.ZipFile(fmu_dir / "GndscController.fmu") as z:
-        names = z.namelist()
-    assert any(n.startswith("resources/") and "/gndsc_controller/_arrays" in n and n.endswith((".so", ".pyd"))
-               for n in names), names

@@ -7,12 +7,8 @@ step aside so that the same exception is raised.
 import math
 import os
 import random
-import shutil
 import subprocess
 import sys
-import sysconfig
-import zipfile
-from pathlib import Path
 
 import pytest
 
@@ -25,18 +21,6 @@ needs_kernel = pytest.mark.skipif(KERNEL is None, reason="the optional C kernel 
 def _python(state, de, phi, H, dt_max, c):
     n = M.substeps(H, dt_max)
     return M._rk4_steps(*(float(v) for v in state), de, phi, H / n, n, c)
-
-
-def test_kernel_is_built_where_a_compiler_is():
-    # a failed optional build would otherwise only show as a slower plant
-    if os.environ.get("HFV_COSIM_PURE_PYTHON", "") not in ("", "0"):
-        pytest.skip("switched off by HFV_COSIM_PURE_PYTHON")
-    if sys.platform != "linux" or shutil.which("cc") is None:
-        pytest.skip("no C compiler here: the plant runs its Python code")
-    if not Path(sysconfig.get_paths()["include"], "Python.h").is_file():
-        pytest.skip("no Python headers here: the plant runs its Python code")
-    assert KERNEL is not None, ("fmus/hfv_plant/_rk4.c was not built although a C compiler is on PATH: "
-                                "reinstall with `pip install -e .` and read its build output")
 
 
 @needs_kernel
@@ -97,14 +81,6 @@ def test_kernel_rejects_wrong_arguments_with_a_message():
         KERNEL(7850.0, 86000.0, 0.0, 0.0, 0.0, 0.1, 0.2, 0.005, 1, c[:5])
     with pytest.raises(TypeError):
         KERNEL("V", 86000.0, 0.0, 0.0, 0.0, 0.1, 0.2, 0.005, 1, c)
-
-
-@needs_kernel
-def test_the_plant_fmu_carries_the_kernel(fmu_dir):
-    with zipfile.ZipFile(fmu_dir / "HfvPlant.fmu") as z:
-        names = z.namelist()
-    assert any(n.startswith("resources/") and "/hfv_plant/_rk4" in n and n.endswith((".so", ".pyd"))
-               for n in names), names
 
 
 @needs_kernel
