@@ -12,7 +12,7 @@ declarations, fmus/common/fmi3.py) and in its entry file's base class.
 
 Each bundled module also comes compiled for the building Python (``__pycache__/*.pyc``, checked by
 the hash of its source, see :func:`add_bytecode`): a host process on that Python version imports
-the bundle without compiling it (~0.4 billion instructions, about 0.1 s, per process that loads
+the bundle without compiling it (~0.27 billion instructions, about 0.07-0.09 s, per process that loads
 the three FMUs); another version, or an edited source, compiles the source as before.
 """
 from __future__ import annotations
