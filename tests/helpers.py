@@ -1,5 +1,6 @@
-"""Helpers the test modules share: an FMU instance driven through fmpy with its log collected, and
-libcosim runs observed into arrays."""
+"""Helpers the test modules share: an FMU instance driven through fmpy with its log collected,
+libcosim runs observed into arrays, and FMU files copied with members changed."""
+import zipfile
 from ctypes import byref
 
 import numpy as np
@@ -110,3 +111,14 @@ def c_host_env(fmu_files):
     if dirs:
         env["PYTHONPATH"] = os.pathsep.join(dirs)
     return env
+
+
+def rewrite_fmu(src, dest, change):
+    """Copy FMU ``src`` to ``dest`` with each member's bytes passed through ``change(name, data)``
+    (None drops the member); returns ``dest``."""
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dest, "w", zipfile.ZIP_DEFLATED) as zout:
+        for item in zin.infolist():
+            data = change(item.filename, zin.read(item.filename))
+            if data is not None:
+                zout.writestr(item, data)
+    return dest

@@ -1,7 +1,6 @@
 """The optional C kernels are built wherever they can be: a failed optional build would otherwise
 show only as a slower run."""
 import importlib
-import os
 import shutil
 import sys
 import sysconfig
@@ -10,6 +9,8 @@ from pathlib import Path
 
 import pytest
 
+from fmus.common.kernels import pure_python
+
 
 KERNELS = [("fmus.hfv_plant._rk4", "fmus/hfv_plant/_rk4.c", "HfvPlant.fmu"),
            ("fmus.gndsc_controller._arrays", "fmus/gndsc_controller/_arrays.c", "GndscController.fmu")]
@@ -17,7 +18,7 @@ KERNELS = [("fmus.hfv_plant._rk4", "fmus/hfv_plant/_rk4.c", "HfvPlant.fmu"),
 
 @pytest.mark.parametrize("module, source, fmu", KERNELS)
 def test_kernel_is_built_where_a_compiler_is(module, source, fmu):
-    if os.environ.get("HFV_COSIM_PURE_PYTHON", "") not in ("", "0"):
+    if pure_python():
         pytest.skip("switched off by HFV_COSIM_PURE_PYTHON")
     if sys.platform != "linux" or shutil.which("cc") is None:
         pytest.skip("no C compiler here: the Python code runs")

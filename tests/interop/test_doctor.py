@@ -3,11 +3,11 @@ import glob
 import shutil
 import subprocess
 import sys
-import zipfile
 
 import pytest
 
 from cosim import doctor
+from helpers import rewrite_fmu
 
 
 def run_doctor(*argv, cwd=None):
@@ -136,17 +136,6 @@ def test_installed_wheel_builds_runs_and_doctors_outside_the_source_tree(tmp_pat
     assert r.stdout.splitlines()[-1] == "ok: the FMUs run in this environment"
 
 
-def _rewrite(src, dest, change):
-    """Copy FMU ``src`` to ``dest`` with each member's bytes passed through ``change(name, data)``
-    (None drops the member)."""
-    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dest, "w", zipfile.ZIP_DEFLATED) as zout:
-        for item in zin.infolist():
-            data = change(item.filename, zin.read(item.filename))
-            if data is not None:
-                zout.writestr(item, data)
-    return dest
-
-
 def test_speedups_are_reported_as_lines_not_problems(fmu_dir, tmp_path):
     from fmus.gndsc_controller import rbf
     from fmus.hfv_plant import model
@@ -159,7 +148,7 @@ def test_speedups_are_reported_as_lines_not_problems(fmu_dir, tmp_path):
         assert lines[1].startswith("plant kernel: _rk4") and lines[1].endswith(" compiled"), lines
         assert lines[2].startswith("controller kernel: _arrays") and lines[2].endswith(" compiled"), lines
         # a kernel this Python cannot load, and FMUs without bytecode
-        broken = _rewrite(fmu_dir / "HfvPlant.fmu", tmp_path / "HfvPlant.fmu",
+        broken = rewrite_fmu(fmu_dir / "HfvPlant.fmu", tmp_path / "HfvPlant.fmu",
                           lambda n, d: b"not an ELF file" if "/_rk4" in n and n.endswith(".so") else
                           (None if "__pycache__" in n else d))
         lines = doctor.speedups([broken], sys.executable, info)
@@ -167,7 +156,7 @@ def test_speedups_are_reported_as_lines_not_problems(fmu_dir, tmp_path):
         assert len(lines) == 2  # the controller's line only with GndscController.fmu
         assert "does not load in Python" in lines[1] and lines[1].endswith("(the same results, slower)"), lines
     (tmp_path / "none").mkdir()
-    none = _rewrite(fmu_dir / "GndscController.fmu", tmp_path / "none" / "GndscController.fmu",
+    none = rewrite_fmu(fmu_dir / "GndscController.fmu", tmp_path / "none" / "GndscController.fmu",
                     lambda n, d: None if "/_arrays" in n and n.endswith(".so") else d)
     lines = doctor.speedups([none], sys.executable, info)
     assert lines[1].startswith("controller kernel: GndscController.fmu has none"), lines

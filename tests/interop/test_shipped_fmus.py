@@ -20,7 +20,6 @@ import re
 import subprocess
 import sys
 import textwrap
-import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -28,6 +27,7 @@ import pytest
 
 from cosim.studies.inprocess import simulate, with_params
 from fmus.hfv_plant.model import PlantParams, integrate
+from helpers import rewrite_fmu
 
 ROOT = Path(__file__).resolve().parents[2]
 G_TAMPERED = 2 * 32.174
@@ -115,17 +115,17 @@ def _check_modules(files):
 
 def _tampered_copy(fmu_dir, tmp_path):
     """A copy of HfvPlant.fmu whose bundled model.py has g = 2 * 32.174."""
-    src = fmu_dir / "HfvPlant.fmu"
-    dst = tmp_path / "HfvPlant.fmu"
-    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w", zipfile.ZIP_DEFLATED) as zout:
-        hits = 0
-        for item in zin.infolist():
-            data = zin.read(item.filename)
-            if item.filename.endswith("/hfv_plant/model.py"):
-                text, k = re.subn(r"g: float = 32\.174", f"g: float = {G_TAMPERED!r}", data.decode())
-                hits += k
-                data = text.encode()
-            zout.writestr(item, data)
+    hits = 0
+
+    def tamper(name, data):
+        nonlocal hits
+        if not name.endswith("/hfv_plant/model.py"):
+            return data
+        text, k = re.subn(r"g: float = 32\.174", f"g: float = {G_TAMPERED!r}", data.decode())
+        hits += k
+        return text.encode()
+
+    dst = rewrite_fmu(fmu_dir / "HfvPlant.fmu", tmp_path / "HfvPlant.fmu", tamper)
     assert hits == 1, "the bundled model.py no longer sets g: float = 32.174"
     return dst
 
