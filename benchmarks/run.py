@@ -84,11 +84,13 @@ def machine() -> dict:
     info = {"cpu": model, "nproc": os.cpu_count(), "python": platform.python_version(),
             "platform": platform.platform(), "numpy": np.__version__, "fmpy": fmpy.__version__,
             "pythonfmu": getattr(pythonfmu, "__version__", "?")}
-    try:  # the plant's compiled RK4 (None where the project is not importable: an older checkout)
+    try:  # the compiled kernels in use (None where the project is older than them)
+        from fmus.gndsc_controller import rbf
         from fmus.hfv_plant import model as plant_model
         info["plant_kernel"] = "compiled" if plant_model.KERNEL is not None else "python"
+        info["controller_kernel"] = "compiled" if rbf.ARRAYS is not None else "python"
     except (ImportError, AttributeError):
-        info["plant_kernel"] = None
+        info["plant_kernel"] = info["controller_kernel"] = None
     try:
         from importlib.metadata import version
         info["libcosimpy"] = version("libcosimpy")
@@ -534,7 +536,7 @@ def main(argv=None) -> int:
     info = machine()
     print(f"machine: {info['cpu']}, {info['nproc']} cores, Python {info['python']}, "
           f"fmpy {info['fmpy']}, libcosimpy {info['libcosimpy']}, ecospy {info['ecospy']}, commit {info.get('git')}, "
-          f"plant RK4 {info['plant_kernel']}")
+          f"plant RK4 {info['plant_kernel']}, controller array steps {info['controller_kernel']}")
     print(f"closed loop {stop:g} s, reps {reps} (median), steps {', '.join(f'{h * 1e3:g} ms' for h in steps)}, "
           f"load average {os.getloadavg()[0]:.2f}")
     info["loadavg_start"] = os.getloadavg()
