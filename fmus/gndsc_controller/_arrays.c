@@ -218,11 +218,345 @@ static PyObject *euler(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
     Py_RETURN_NONE;
 }
 
+/* ---- the indirect design's laws (gndsc.py, Gndsc.evaluate, design 1), around numpy's exp and dots ----
+ * indirect_law(K, where, c, nk, idx, n1, dw_d, dw_g, d, theta) -> law
+ *     checks and copies the constants once: K in the order of enum K below (gndsc.LAW_CONSTANTS),
+ *     the RBF factors (where, c, nk, as factors()), the gathers idx (as gather()), the rates' n1, d
+ *     and g (as rates()); holds the caller's scratch arrays d (exponents, then exp in place) and theta.
+ * indirect_pre(law, s, y) -> bool        the laws up to the RBF inputs and d = their factors'
+ *     exponents. False where Python would raise or a value is not finite: the caller runs the Python code.
+ * indirect_gather(law)                   theta from d after the caller's np.exp(d, out=d)
+ * indirect_post(law, s, u1N, u3N, dw) -> tuple of 20 floats or None
+ *     the laws from the NN terms on and the rates into dw: (delta_e, h_r, e_h, gamma_d, gammadot_d,
+ *     x1t, x2c, x2t, x3c, x3t, xdot2d, xdot3d, m1, m3, u1N, u3N, u1r, u3r, dWg1, dWg3); None as above.
+ * Every operation is Python's, in its order: math.exp, sin, tanh and float ** are libm's exp, sin,
+ * tanh and pow, as in CPython's math module and float type.
+ */
+#include <math.h>
+#include <stdlib.h>
+
+enum K {
+    K_HALF_RHO0, K_H0_REF, K_HS, K_S, K_M, K_G, K_CBAR, K_IYY, K_ABS_ZT, K_ABS_CL_0, K_ABS_CL_A,
+    K_ABS_CM_A2, K_ABS_CM_A, K_ABS_CM_0, K_TB3, K_TB2, K_TB1, K_TB0, K_MARGIN, K_NEG_KH, K_KH, K_NEG_KI,
+    K_KI, K_W1S, K_W1D, K_W2S, K_W2D, K_W3S, K_W3D, K_K1, K_K2, K_K3, K_W1, K_W3, K_GAMMA_G, K_DELTA_G,
+    K_ALPHA2, K_ALPHA3, K_SWITCHING, K_R1, K_R2, K_R1S, K_R2S, K_SPREAD, K_B, K_COUNT
+};
+/* what indirect_pre leaves for indirect_post */
+enum SCR { S_V, S_X2, S_X3, S_H_R, S_E_H, S_GAMMA_D, S_GAMMADOT_D, S_X1T, S_QS, S_F1U, S_F3U, S_B1, S_B2,
+           S_B3, S_COUNT };
+
+typedef struct {
+    double k[K_COUNT], scr[S_COUNT];
+    Py_ssize_t nd, nt, ng, n1;       /* factors, basis entries, gathers, step-1 weights */
+    Py_ssize_t *where, *idx;         /* nd; ng * nt */
+    double *c, *nk, *dw_d, *dw_g;    /* nd, nd, nt, nt */
+    Arr d, theta;                    /* the caller's scratch arrays, held */
+    int pre_ok;                      /* indirect_pre ran and succeeded since the last post */
+} Law;
+
+static const char LAW[] = "hfv_cosim.indirect_law";
+
+static void law_release(Law *L)
+{
+    release(&L->d, 1);
+    release(&L->theta, 1);
+    free(L->where);
+    free(L->idx);
+    free(L->c);
+    free(L->nk);
+    free(L->dw_d);
+    free(L->dw_g);
+    free(L);
+}
+
+static void law_free(PyObject *capsule)
+{
+    Law *L = (Law *)PyCapsule_GetPointer(capsule, LAW);
+    if (L != NULL) law_release(L);
+}
+
+static Law *law_of(PyObject *obj)
+{
+    return (Law *)PyCapsule_GetPointer(obj, LAW); /* sets an error for anything else */
+}
+
+static void *copy_of(const void *src, Py_ssize_t n, size_t size)
+{
+    void *p = malloc((size_t)(n > 0 ? n : 1) * size);
+    if (p == NULL) {
+        PyErr_NoMemory();
+        return NULL;
+    }
+    memcpy(p, src, (size_t)n * size);
+    return p;
+}
+
+static PyObject *indirect_law(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 10 || !PyTuple_Check(args[4]) || PyTuple_Size(args[4]) < 1 || PyTuple_Size(args[4]) > 8) {
+        PyErr_SetString(PyExc_TypeError, "indirect_law(K, where, c, nk, idx: tuple of 1 to 8 index arrays, n1, "
+                        "dw_d, dw_g, d, theta)");
+        return NULL;
+    }
+    const Py_ssize_t ng = PyTuple_Size(args[4]), n1 = PyLong_AsSsize_t(args[5]);
+    if (PyErr_Occurred()) return NULL;
+    Law *L = (Law *)calloc(1, sizeof(Law));
+    if (L == NULL) return PyErr_NoMemory();
+    Arr a[6 + 8];
+    memset(a, 0, sizeof a);
+    const int na = 6 + (int)ng;
+    PyObject *capsule;
+    if (take(args[0], &a[0], 0, 'd', "K") || take(args[1], &a[1], 0, 'i', "where") ||
+        take(args[2], &a[2], 0, 'd', "c") || take(args[3], &a[3], 0, 'd', "nk") ||
+        take(args[6], &a[4], 0, 'd', "dw_d") || take(args[7], &a[5], 0, 'd', "dw_g") ||
+        take(args[8], &L->d, 1, 'd', "d") || take(args[9], &L->theta, 1, 'd', "theta")) {
+        goto fail;
+    }
+    for (Py_ssize_t j = 0; j < ng; j++) {
+        if (take(PyTuple_GetItem(args[4], j), &a[6 + j], 0, 'i', "idx")) goto fail;
+    }
+    L->nd = a[1].n;
+    L->nt = L->theta.n;
+    L->ng = ng;
+    L->n1 = n1;
+    int ok = a[0].n == K_COUNT && a[2].n == L->nd && a[3].n == L->nd && L->d.n == L->nd && a[4].n == L->nt &&
+             a[5].n == L->nt && n1 >= 0 && n1 <= L->nt;
+    for (Py_ssize_t i = 0; i < L->nd && ok; i++) ok = I(a[1])[i] >= 0 && I(a[1])[i] < 3;
+    for (Py_ssize_t j = 0; j < ng && ok; j++) {
+        ok = a[6 + j].n == L->nt;
+        for (Py_ssize_t i = 0; i < L->nt && ok; i++) ok = I(a[6 + j])[i] >= 0 && I(a[6 + j])[i] < L->nd;
+    }
+    if (!ok) {
+        PyErr_Format(PyExc_ValueError, "indirect_law(): expected %d constants K; where (indices < 3), c, nk and d "
+                     "of one length; index arrays (indices into d), dw_d and dw_g of theta's length; "
+                     "0 <= n1 <= that length", (int)K_COUNT);
+        goto fail;
+    }
+    memcpy(L->k, D(a[0]), sizeof L->k);
+    if (!(L->where = copy_of(I(a[1]), L->nd, sizeof(Py_ssize_t))) || !(L->c = copy_of(D(a[2]), L->nd, sizeof(double))) ||
+        !(L->nk = copy_of(D(a[3]), L->nd, sizeof(double))) || !(L->dw_d = copy_of(D(a[4]), L->nt, sizeof(double))) ||
+        !(L->dw_g = copy_of(D(a[5]), L->nt, sizeof(double)))) {
+        goto fail;
+    }
+    if (!(L->idx = (Py_ssize_t *)malloc((size_t)(ng * L->nt > 0 ? ng * L->nt : 1) * sizeof(Py_ssize_t)))) {
+        PyErr_NoMemory();
+        goto fail;
+    }
+    for (Py_ssize_t j = 0; j < ng; j++) memcpy(L->idx + j * L->nt, I(a[6 + j]), (size_t)L->nt * sizeof(Py_ssize_t));
+    release(a, na);
+    capsule = PyCapsule_New(L, LAW, law_free);
+    if (capsule == NULL) law_release(L);
+    return capsule;
+fail:
+    release(a, na);
+    law_release(L);
+    return NULL;
+}
+
+/* a / b, with ok cleared where Python raises ZeroDivisionError */
+static double quot(double a, double b, int *ok)
+{
+    if (b == 0.0) *ok = 0;
+    return a / b;
+}
+
+/* float ** float for a base >= 0 (else: not the case here, ok cleared) */
+static double power(double x, double y, int *ok)
+{
+    if (!(x >= 0.0)) *ok = 0;
+    return pow(x, y);
+}
+
+/* switching.switch_function(r1, r2, spread, b)(x) */
+static double switch_B(const double *k, double x, int *ok)
+{
+    const double ax = fabs(x);
+    if (ax <= k[K_R1]) return 1.0;
+    if (ax >= k[K_R2]) return 0.0;
+    const double num = -power(x * x - k[K_R1S], k[K_B], ok);
+    const double den = k[K_SPREAD] * power(k[K_R2S] - x * x, k[K_B], ok);
+    return exp(quot(num, den, ok));
+}
+
+/* s as a float64 array of 10 + nt entries, held in *a */
+static int state_of(PyObject *obj, Arr *a, const Law *L)
+{
+    if (take(obj, a, 0, 'd', "s")) return -1;
+    if (a->n != 10 + L->nt) {
+        release(a, 1);
+        PyErr_Format(PyExc_ValueError, "s: expected %zd entries", 10 + L->nt);
+        return -1;
+    }
+    return 0;
+}
+
+static PyObject *indirect_pre(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 3 || !PyTuple_Check(args[2]) || PyTuple_Size(args[2]) != 5) {
+        PyErr_SetString(PyExc_TypeError, "indirect_pre(law, s, y: tuple of 5 floats)");
+        return NULL;
+    }
+    Law *L = law_of(args[0]);
+    if (L == NULL) return NULL;
+    L->pre_ok = 0;
+    double y[5];
+    for (int i = 0; i < 5; i++) y[i] = PyFloat_AsDouble(PyTuple_GetItem(args[2], i));
+    if (PyErr_Occurred()) return NULL;
+    Arr sa;
+    if (state_of(args[1], &sa, L)) return NULL;
+    const double *k = L->k, *s = D(sa);
+    int ok = 1;
+    for (int i = 0; i < K_COUNT; i++) ok &= isfinite(k[i]) != 0;
+    for (int i = 0; i < 10; i++) ok &= isfinite(s[i]) != 0;
+    for (int i = 0; i < 5; i++) ok &= isfinite(y[i]) != 0;
+    if (!ok) {
+        release(&sa, 1);
+        Py_RETURN_FALSE;
+    }
+    const double h_r = s[0], hdot_r = s[1], hddot_r = s[2], int_e_h = s[3];
+    release(&sa, 1);
+    const double V = y[0], h = y[1], x1 = y[2], x2 = y[3], x3 = y[4];
+    const double qbar = k[K_HALF_RHO0] * exp(quot(-(h - k[K_H0_REF]), k[K_HS], &ok)) * V * V;
+    const double qS = qbar * k[K_S];
+    ok &= isfinite(qbar) != 0;
+    const double e_h = h - h_r;
+    const double gamma_d = quot(k[K_NEG_KH] * e_h - k[K_KI] * int_e_h + hdot_r, V, &ok);
+    const double gammadot_d = quot(k[K_NEG_KI] * e_h - k[K_KH] * (V * sin(x1) - hdot_r) + hddot_r, V, &ok);
+    const double xb[3] = {quot(2.0 * x1 - k[K_W1S], k[K_W1D], &ok), quot(2.0 * x2 - k[K_W2S], k[K_W2D], &ok),
+                          quot(2.0 * x3 - k[K_W3S], k[K_W3D], &ok)};
+    const double x1t = x1 - gamma_d;
+    const double alpha = x2 - x1;
+    const double f1U = k[K_MARGIN] * (quot(qS * (k[K_ABS_CL_0] + k[K_ABS_CL_A] * fabs(x1)), k[K_M] * V, &ok)
+                                      + quot(k[K_G], V, &ok));
+    const double aa = fabs(alpha);
+    const double tb = k[K_TB3] * power(aa, 3.0, &ok) + k[K_TB2] * power(aa, 2.0, &ok) + k[K_TB1] * aa + k[K_TB0];
+    const double m0 = qS * k[K_CBAR] * (k[K_ABS_CM_A2] * aa * aa + k[K_ABS_CM_A] * aa + k[K_ABS_CM_0]);
+    const double f3U = quot(k[K_MARGIN] * (k[K_ABS_ZT] * tb + m0), k[K_IYY], &ok);
+    const int sw = k[K_SWITCHING] != 0.0;
+    const double B1 = sw ? switch_B(k, xb[0], &ok) : 1.0;
+    const double B2 = sw ? switch_B(k, xb[1], &ok) : 1.0;
+    const double B3 = sw ? switch_B(k, xb[2], &ok) : 1.0;
+    const double out[S_COUNT] = {V, x2, x3, h_r, e_h, gamma_d, gammadot_d, x1t, qS, f1U, f3U, B1, B2, B3};
+    for (int i = 0; i < S_COUNT; i++) {
+        ok &= isfinite(out[i]) != 0;
+        L->scr[i] = out[i];
+    }
+    for (int i = 0; i < 3; i++) ok &= isfinite(xb[i]) != 0;
+    double *d = D(L->d);
+    for (Py_ssize_t i = 0; i < L->nd; i++) {
+        double t = xb[L->where[i]] - L->c[i];
+        t = t * t;
+        d[i] = t * L->nk[i];
+    }
+    L->pre_ok = ok;
+    return PyBool_FromLong(ok);
+}
+
+static PyObject *indirect_gather(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 1) {
+        PyErr_SetString(PyExc_TypeError, "indirect_gather(law)");
+        return NULL;
+    }
+    Law *L = law_of(args[0]);
+    if (L == NULL) return NULL;
+    const double *e = D(L->d);
+    double *out = D(L->theta);
+    const Py_ssize_t n = L->nt;
+    for (Py_ssize_t i = 0; i < n; i++) out[i] = e[L->idx[i]];
+    for (Py_ssize_t j = 1; j < L->ng; j++) {
+        const Py_ssize_t *ix = L->idx + j * n;
+        for (Py_ssize_t i = 0; i < n; i++) out[i] = out[i] * e[ix[i]];
+    }
+    Py_RETURN_NONE;
+}
+
+static PyObject *indirect_post(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 5) {
+        PyErr_SetString(PyExc_TypeError, "indirect_post(law, s, u1N, u3N, dw)");
+        return NULL;
+    }
+    Law *L = law_of(args[0]);
+    if (L == NULL) return NULL;
+    if (!L->pre_ok) {
+        PyErr_SetString(PyExc_RuntimeError, "indirect_post(): indirect_pre did not succeed before");
+        return NULL;
+    }
+    L->pre_ok = 0;
+    const double u1N = PyFloat_AsDouble(args[2]), u3N = PyFloat_AsDouble(args[3]);
+    if (PyErr_Occurred()) return NULL;
+    Arr a[2];
+    memset(a, 0, sizeof a);
+    if (state_of(args[1], &a[0], L)) return NULL;
+    if (take(args[4], &a[1], 1, 'd', "dw") || a[1].n != L->nt) {
+        if (!PyErr_Occurred()) PyErr_SetString(PyExc_ValueError, "dw: expected theta's length");
+        release(a, 2);
+        return NULL;
+    }
+    const double *k = L->k, *s = D(a[0]), *q = L->scr, *th = D(L->theta);
+    double *dw = D(a[1]);
+    int ok = isfinite(u1N) && isfinite(u3N);
+    const double x2d = s[4], x3d = s[5], Wg1 = s[6], Wg3 = s[7];
+    const double V = q[S_V], x2 = q[S_X2], x3 = q[S_X3], x1t = q[S_X1T], qS = q[S_QS];
+    const double f1U = q[S_F1U], f3U = q[S_F3U], gammadot_d = q[S_GAMMADOT_D];
+    const int sw = k[K_SWITCHING] != 0.0;
+    const double m1 = sw ? 1.0 * q[S_B1] : 1.0;
+    const double u1r = f1U * tanh(quot(x1t * f1U, k[K_W1], &ok));
+    const double theta_g1 = quot(qS, V, &ok);
+    const double g1_hat = Wg1 * theta_g1;
+    const double x2c = quot(-k[K_K1] * x1t + gammadot_d - m1 * u1N - (1.0 - m1) * u1r, g1_hat, &ok);
+    const double dWg1 = k[K_GAMMA_G] * (theta_g1 * x1t * x2c - k[K_DELTA_G] * Wg1);
+    const double xdot2d = quot(x2c - x2d, k[K_ALPHA2], &ok);
+    const double x2t = x2 - x2d;
+    const double x3c = -k[K_K2] * x2t + xdot2d;
+    const double xdot3d = quot(x3c - x3d, k[K_ALPHA3], &ok);
+    const double x3t = x3 - x3d;
+    const double m3 = sw ? 1.0 * q[S_B1] * q[S_B2] * q[S_B3] : 1.0;
+    const double u3r = f3U * tanh(quot(x3t * f3U, k[K_W3], &ok));
+    const double theta_g3 = qS;
+    const double g3_hat = Wg3 * theta_g3;
+    const double u = quot(-k[K_K3] * x3t + xdot3d - m3 * u3N - (1.0 - m3) * u3r, g3_hat, &ok);
+    const double k1 = x1t * m1, k3 = x3t * m3;
+    const double *w = s + 10;
+    for (Py_ssize_t i = 0; i < L->nt; i++) {
+        const double kk = i < L->n1 ? k1 : k3;
+        const double t = th[i] * kk;
+        const double v = L->dw_d[i] * w[i];
+        dw[i] = (t + v) * L->dw_g[i];
+    }
+    release(a, 2);
+    const double dWg3 = k[K_GAMMA_G] * (theta_g3 * x3t * u - k[K_DELTA_G] * Wg3);
+    const double r[20] = {u, q[S_H_R], q[S_E_H], q[S_GAMMA_D], gammadot_d, x1t, x2c, x2t, x3c, x3t, xdot2d, xdot3d,
+                          m1, m3, u1N, u3N, u1r, u3r, dWg1, dWg3};
+    for (int i = 0; i < 20; i++) ok &= isfinite(r[i]) != 0;
+    if (!ok) Py_RETURN_NONE;
+    PyObject *t = PyTuple_New(20);
+    if (t == NULL) return NULL;
+    for (int i = 0; i < 20; i++) {
+        PyObject *f = PyFloat_FromDouble(r[i]);
+        if (f == NULL) {
+            Py_DECREF(t);
+            return NULL;
+        }
+        PyTuple_SetItem(t, i, f);
+    }
+    return t;
+}
+
 static PyMethodDef methods[] = {
     {"factors", (PyCFunction)(void (*)(void))factors, METH_FASTCALL, "the RBF factors' exponents"},
     {"gather", (PyCFunction)(void (*)(void))gather, METH_FASTCALL, "the RBF basis as products of factors"},
     {"rates", (PyCFunction)(void (*)(void))rates, METH_FASTCALL, "the weights' adaptation rates"},
     {"euler", (PyCFunction)(void (*)(void))euler, METH_FASTCALL, "the state after one Euler step of the weights"},
+    {"indirect_law", (PyCFunction)(void (*)(void))indirect_law, METH_FASTCALL, "the indirect laws' constants, checked once"},
+    {"indirect_pre", (PyCFunction)(void (*)(void))indirect_pre, METH_FASTCALL, "the indirect laws up to the RBF inputs"},
+    {"indirect_gather", (PyCFunction)(void (*)(void))indirect_gather, METH_FASTCALL, "the indirect laws' RBF basis"},
+    {"indirect_post", (PyCFunction)(void (*)(void))indirect_post, METH_FASTCALL, "the indirect laws from the NN terms on"},
     {NULL, NULL, 0, NULL},
 };
 

@@ -31,6 +31,12 @@ from ..hfv_plant.model import PlantParams
 
 INDIRECT, DIRECT = 1, 2
 
+#: the constants of the indirect laws in C (``_arrays.c``, enum K: the same order)
+LAW_CONSTANTS = ("half_rho0", "h0_ref", "hs", "S", "m", "g", "cbar", "Iyy", "abs_zT", "abs_CL_0", "abs_CL_a",
+                 "abs_CM_a2", "abs_CM_a", "abs_CM_0", "tb3", "tb2", "tb1", "tb0", "margin", "neg_kh", "kh",
+                 "neg_ki", "ki", "w1s", "w1d", "w2s", "w2d", "w3s", "w3d", "k1", "k2", "k3", "w1", "w3",
+                 "gamma_g", "delta_g", "alpha2", "alpha3", "switching", "r1", "r2", "r1s", "r2s", "spread", "b")
+
 
 @dataclass
 class GndscParams:
@@ -248,7 +254,8 @@ class Gndsc:
                               or o.x2c_band_lo < o.x2c_band_hi or o.x3c_max > 0.0 or o.de_limits
                               or o.alpha_max > 0.0)
         self.plant = plant or PlantParams()
-        self.B = switch or switch_function(params.r_i1, params.r_i2, params.spread, params.b_order)
+        self._default_B = switch_function(params.r_i1, params.r_i2, params.spread, params.b_order)
+        self.B = switch or self._default_B
         pp = self.plant
         if params.design == INDIRECT:
             self.nn1 = RbfGrid([params.ind_N1], params.rbf_width, params.rbf_prefactor)
@@ -312,6 +319,21 @@ class Gndsc:
         self._dw_d = np.concatenate([np.full(n1, d[0]), np.full(n - n1, d[1])])
         self._dw_coef = np.empty(n)
         self._dw_coef1, self._dw_coef3 = self._dw_coef[:n1], self._dw_coef[n1:]
+        # the indirect laws of evaluate in C (the paper's design, the default switching function)
+        self._law = None
+        if (p.design == INDIRECT and ARRAYS is not None and hasattr(ARRAYS, "indirect_law")
+                and self.B is self._default_B):
+            r1, r2 = p.r_i1, p.r_i2
+            law = dict(zip(LAW_CONSTANTS[:23], self._cv[:23]))
+            (law["w1s"], law["w1d"]), (law["w2s"], law["w2d"]), (law["w3s"], law["w3d"]) = self._cv[23][:3]
+            law.update(k1=p.ind_k1, k2=p.ind_k2, k3=p.ind_k3, w1=p.w1, w3=p.w3, gamma_g=p.ind_gamma_g,
+                       delta_g=p.ind_delta_g, alpha2=p.alpha2, alpha3=p.alpha3, switching=float(bool(p.switching)),
+                       r1=r1, r2=r2, r1s=r1 * r1, r2s=r2 * r2, spread=p.spread, b=p.b_order)
+            where, c, nk = self._rbf._pass[True]
+            d, theta = np.empty(len(where)), np.empty(n)  # scratch of every evaluation (see _evaluate_compiled)
+            self._law = (ARRAYS.indirect_law(np.array([float(law[k]) for k in LAW_CONSTANTS]), where, c, nk,
+                                             self._rbf._early_idx_t, n1, self._dw_d, self._dw_g, d, theta),
+                         d, theta, theta[:n1], theta[n1:])
 
     def _dw(self, w: np.ndarray, theta: np.ndarray, coef1: float, coef3: float) -> np.ndarray:
         if ARRAYS is not None:  # the statements below, element by element in C
@@ -375,6 +397,10 @@ class Gndsc:
     def evaluate(self, s: np.ndarray, y: Measurement) -> Evaluation:
         if self.practical:
             return self._evaluate_practical(s, y)
+        if self._law is not None and ARRAYS is not None:
+            ev = self._evaluate_compiled(s, y)
+            if ev is not None:
+                return ev
         # The laws below are those of f1U, f3U, thrust_bound, qbar, m and normalize, inlined with the
         # parameter-only factors precomputed (_constants): the same operations in the same order.
         p = self.p
@@ -475,6 +501,29 @@ class Gndsc:
 
         ev = Evaluation(u, h_r, e_h, gamma_d, gammadot_d, x1t, x2c, x2t, x3c, x3t, xdot2d, xdot3d,
                         m1, m3, u1N, u3N, u1r, u3r, dw[:n1], dw[n1:], dWg1, dWg3, dth1, dth3)
+        ev.dw = dw
+        return ev
+
+    def _evaluate_compiled(self, s: np.ndarray, y: Measurement) -> Optional[Evaluation]:
+        """The indirect design of :meth:`evaluate` with its scalar laws, the RBF factors and products
+        and the rates in C (``_arrays.c``: the same operations in the same order) around numpy's exp
+        and dot products: the same bits. None where the Python code would raise or meet a value that
+        is not finite: it runs then. ``d`` and ``theta`` are scratch, rewritten by every call."""
+        law, d, theta, th1, th3 = self._law
+        if not ARRAYS.indirect_pre(law, s, (y.V, y.h, y.gamma, y.theta, y.q)):
+            return None
+        np.exp(d, out=d)  # the early factors (RbfStack.early: exp of the exponents, then products)
+        ARRAYS.indirect_gather(law)
+        if self._rbf._scaled:
+            self._rbf._scale(theta)
+        n1 = len(th1)
+        u1N = float(s[self.W:self.W + n1].dot(th1))
+        u3N = float(s[self.W + n1:].dot(th3))
+        dw = np.empty(len(theta))
+        r = ARRAYS.indirect_post(law, s, u1N, u3N, dw)
+        if r is None:
+            return None
+        ev = Evaluation(*r[:18], dw[:n1], dw[n1:], r[18], r[19])
         ev.dw = dw
         return ev
 

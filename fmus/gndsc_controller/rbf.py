@@ -161,13 +161,7 @@ class RbfStack:
         if ARRAYS is not None:  # the statements below, element by element in C
             d = np.empty(len(where))
             ARRAYS.factors(values if type(values) is tuple else tuple(values), where, c, nk, d)
-            e = np.exp(d)
-            e[self._one] = 1.0
-            theta = np.empty(self.size)
-            ARRAYS.gather(theta, e, self._early_idx_t)
-            if self._scaled and self._pass[False] is None:
-                self._scale(theta)
-            return theta
+            return self.basis(d)
         d = np.array(values, dtype=float)[where]  # as _factors, inlined
         d -= c
         d *= d
@@ -178,6 +172,16 @@ class RbfStack:
         theta = e[idx]
         for idx in rest:
             theta *= e[idx]
+        if self._scaled and self._pass[False] is None:
+            self._scale(theta)
+        return theta
+
+    def basis(self, d: np.ndarray) -> np.ndarray:
+        """:meth:`early` from the early factors' exponents ``d`` (the C kernel's part after its factors)."""
+        e = np.exp(d)
+        e[self._one] = 1.0
+        theta = np.empty(self.size)
+        ARRAYS.gather(theta, e, self._early_idx_t)
         if self._scaled and self._pass[False] is None:
             self._scale(theta)
         return theta

@@ -115,3 +115,92 @@ def _read_only(n):
     a = np.empty(n)
     a.setflags(write=False)
     return a
+
+
+# ---- the indirect design's laws in C (indirect_pre / indirect_post) ---------------------------------
+_FIELDS = ("delta_e", "h_r", "e_h", "gamma_d", "gammadot_d", "x1t", "x2c", "x2t", "x3c", "x3t", "xdot2d", "xdot3d",
+           "m1", "m3", "u1N", "u3N", "u1r", "u3r", "dw1", "dw3", "dWg1", "dWg3", "dth1", "dth3", "freeze_int",
+           "freeze_adapt", "dw")
+
+
+def _outcome(c, s, y):
+    """Every field of the evaluation (dw too), or the exception's type: what the laws give. A nan is
+    a nan whatever its sign bit (numpy's and C's operations on a nan may set it differently)."""
+    try:
+        with np.errstate(all="ignore"):
+            ev = c.evaluate(s, y)
+    except (ArithmeticError, ValueError) as e:
+        return type(e)
+    out = []
+    for f in _FIELDS:
+        v = np.asarray(getattr(ev, f), dtype=float)
+        out.append(np.where(np.isnan(v), math.nan, v).tobytes())
+    return out
+
+
+def _law_cases(c, rng, n):
+    """States and measurements around the paper's flight condition, inside and outside the NN windows,
+    with the odd special value (zero, inf, nan, a zero estimate Wg1_hat)."""
+    cases = []
+    for _ in range(n):
+        s = c.start(Measurement(7850.0, 86000.0, 0.0, 0.0611, 0.0, 87000.0))
+        s[:3] = (86000.0 + rng.normal(0, 300), rng.normal(0, 20), rng.normal(0, 2))
+        s[3:6] = rng.normal(0, [50.0, 0.05, 0.2])
+        s[6:8] *= rng.uniform(0.5, 1.5, 2)
+        s[c.W:] = rng.normal(0, 1e-2, len(s) - c.W)
+        y = [7850.0 + rng.normal(0, 400), 86000.0 + rng.normal(0, 500), rng.normal(0, 0.05),
+             0.0611 + rng.normal(0, 0.3), rng.normal(0, 0.5)]
+        if rng.random() < 0.1:
+            y[int(rng.integers(5))] = float(rng.choice([0.0, -0.0, math.inf, math.nan, 1e200]))
+        if rng.random() < 0.05:
+            s[int(rng.choice([6, 7]))] = 0.0  # a zero estimate: Python divides by zero
+        cases.append((s, Measurement(*y, 87000.0)))
+    return cases
+
+
+@needs_kernel
+@pytest.mark.parametrize("switching", [True, False])
+def test_indirect_laws_in_c_equal_python_bit_for_bit(switching, numpy_only):
+    c = Gndsc(GndscParams(design=1, switching=switching))
+    assert c._law is not None
+    cases = _law_cases(c, np.random.default_rng(20 + switching), 1500)
+    compiled = sum(c._evaluate_compiled(s, y) is not None for s, y in cases)
+    assert compiled > 0.8 * len(cases)  # the C laws ran, not the Python code they fall back to
+    fast = [_outcome(c, s, y) for s, y in cases]
+    numpy_only()
+    for (s, y), got in zip(cases, fast):
+        assert got == _outcome(c, s, y), (s[:10], y)
+
+
+@needs_kernel
+def test_indirect_laws_in_c_only_where_they_are_the_papers():
+    assert Gndsc(GndscParams(design=2))._law is None  # the direct design stays Python
+    assert Gndsc(GndscParams(design=1), switch=lambda x: 1.0)._law is None  # a switching function of one's own
+
+
+@needs_kernel
+def test_indirect_law_checks_its_arrays_once_with_clear_errors():
+    c = Gndsc(GndscParams(design=1))
+    law, d, theta = c._law[:3]
+    where, cc, nk = c._rbf._pass[True]
+    K = np.array([float(c._cv[0])] * len(G.LAW_CONSTANTS))
+    args = [K, where, cc, nk, c._rbf._early_idx_t, c.nn1.size, c._dw_d, c._dw_g, d, theta]
+    ARRAYS.indirect_law(*args)  # the arrays as the controller passes them
+    for k, bad in ((0, K[:-1]), (1, where + 3), (5, len(theta) + 1), (8, d[:-1])):
+        with pytest.raises(ValueError, match="expected 45 constants K"):
+            ARRAYS.indirect_law(*args[:k], bad, *args[k + 1:])
+    with pytest.raises(ValueError, match="index arrays"):
+        ARRAYS.indirect_law(*args[:4], (c._rbf._early_idx_t[0] + len(d),), *args[5:])
+    with pytest.raises(TypeError, match="where: expected a contiguous intp array"):
+        ARRAYS.indirect_law(K, cc, *args[2:])
+    with pytest.raises(ValueError, match="read-only"):
+        ARRAYS.indirect_law(*args[:9], _read_only(len(theta)))
+    with pytest.raises(TypeError, match="tuple of 5 floats"):
+        ARRAYS.indirect_pre(law, np.zeros(c.size), (1.0,) * 4)
+    with pytest.raises(ValueError, match=f"s: expected {c.size} entries"):
+        ARRAYS.indirect_pre(law, np.zeros(c.size - 1), (1.0,) * 5)
+    with pytest.raises(ValueError, match="PyCapsule_GetPointer|capsule"):
+        ARRAYS.indirect_gather(object())
+    assert ARRAYS.indirect_pre(law, np.zeros(c.size), (math.nan,) * 5) is False  # Python's turn
+    with pytest.raises(RuntimeError, match="indirect_pre did not succeed"):
+        ARRAYS.indirect_post(law, np.zeros(c.size), 0.0, 0.0, np.empty(len(theta)))
