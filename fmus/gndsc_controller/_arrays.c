@@ -218,22 +218,27 @@ static PyObject *euler(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
     Py_RETURN_NONE;
 }
 
-/* ---- the indirect design's laws (gndsc.py, Gndsc.evaluate, design 1), around numpy's exp and dots ----
- * indirect_law(K, where, c, nk, idx, n1, dw_d, dw_g, d, theta) -> law
+/* ---- the indirect design's laws (gndsc.py, Gndsc.evaluate, design 1), around numpy's exp ----
+ * indirect_law(K, where, c, nk, idx, n1, dw_d, dw_g, d, theta, ddot) -> law
  *     checks and copies the constants once: K in the order of enum K below (gndsc.LAW_CONSTANTS),
  *     the RBF factors (where, c, nk, as factors()), the gathers idx (as gather()), the rates' n1, d
- *     and g (as rates()); holds the caller's scratch arrays d (exponents, then exp in place) and theta.
+ *     and g (as rates()); holds the caller's scratch arrays d (exponents, then exp in place) and theta;
+ *     ddot: the address of the cblas_ddot numpy's dot calls (kernels.numpy_ddot).
  * indirect_pre(law, s, y) -> bool        the laws up to the RBF inputs and d = their factors'
  *     exponents. False where Python would raise or a value is not finite: the caller runs the Python code.
- * indirect_gather(law)                   theta from d after the caller's np.exp(d, out=d)
- * indirect_post(law, s, u1N, u3N, dw) -> tuple of 20 floats or None
- *     the laws from the NN terms on and the rates into dw: (delta_e, h_r, e_h, gamma_d, gammadot_d,
- *     x1t, x2c, x2t, x3c, x3t, xdot2d, xdot3d, m1, m3, u1N, u3N, u1r, u3r, dWg1, dWg3); None as above.
- * Every operation is Python's, in its order: math.exp, sin, tanh and float ** are libm's exp, sin,
- * tanh and pow, as in CPython's math module and float type.
+ * indirect_post(law, s, dw) -> tuple of 20 floats or None
+ *     after the caller's np.exp(d, out=d): theta from d, the NN terms (numpy's dot: 0.0 + ddot), the
+ *     laws from there on and the rates into dw: (delta_e, h_r, e_h, gamma_d, gammadot_d, x1t, x2c, x2t,
+ *     x3c, x3t, xdot2d, xdot3d, m1, m3, u1N, u3N, u1r, u3r, dWg1, dWg3); None as above.
+ * indirect_norms(law, s) -> (norm of w1, norm of w3)   math.sqrt(w.dot(w)) of Gndsc.norms
+ * Every operation is Python's, in its order: math.exp, sin, tanh, sqrt and float ** are libm's exp,
+ * sin, tanh, sqrt and pow, as in CPython's math module and float type.
  */
 #include <math.h>
+#include <stdint.h>
 #include <stdlib.h>
+
+typedef double (*ddot_fn)(int64_t n, const double *x, int64_t incx, const double *y, int64_t incy);
 
 enum K {
     K_HALF_RHO0, K_H0_REF, K_HS, K_S, K_M, K_G, K_CBAR, K_IYY, K_ABS_ZT, K_ABS_CL_0, K_ABS_CL_A,
@@ -252,6 +257,7 @@ typedef struct {
     double *c, *nk, *dw_d, *dw_g;    /* nd, nd, nt, nt */
     Arr d, theta;                    /* the caller's scratch arrays, held */
     int pre_ok;                      /* indirect_pre ran and succeeded since the last post */
+    ddot_fn ddot;                    /* numpy's BLAS dot (ILP64 cblas_ddot) */
 } Law;
 
 static const char LAW[] = "hfv_cosim.indirect_law";
@@ -294,13 +300,18 @@ static void *copy_of(const void *src, Py_ssize_t n, size_t size)
 static PyObject *indirect_law(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     (void)self;
-    if (nargs != 10 || !PyTuple_Check(args[4]) || PyTuple_Size(args[4]) < 1 || PyTuple_Size(args[4]) > 8) {
+    if (nargs != 11 || !PyTuple_Check(args[4]) || PyTuple_Size(args[4]) < 1 || PyTuple_Size(args[4]) > 8) {
         PyErr_SetString(PyExc_TypeError, "indirect_law(K, where, c, nk, idx: tuple of 1 to 8 index arrays, n1, "
-                        "dw_d, dw_g, d, theta)");
+                        "dw_d, dw_g, d, theta, ddot)");
         return NULL;
     }
     const Py_ssize_t ng = PyTuple_Size(args[4]), n1 = PyLong_AsSsize_t(args[5]);
+    void *ddot = PyLong_AsVoidPtr(args[10]);
     if (PyErr_Occurred()) return NULL;
+    if (ddot == NULL) {
+        PyErr_SetString(PyExc_ValueError, "indirect_law(): ddot: expected the address of numpy's cblas_ddot");
+        return NULL;
+    }
     Law *L = (Law *)calloc(1, sizeof(Law));
     if (L == NULL) return PyErr_NoMemory();
     Arr a[6 + 8];
@@ -320,6 +331,7 @@ static PyObject *indirect_law(PyObject *self, PyObject *const *args, Py_ssize_t 
     L->nt = L->theta.n;
     L->ng = ng;
     L->n1 = n1;
+    L->ddot = (ddot_fn)ddot;
     int ok = a[0].n == K_COUNT && a[2].n == L->nd && a[3].n == L->nd && L->d.n == L->nd && a[4].n == L->nt &&
              a[5].n == L->nt && n1 >= 0 && n1 <= L->nt;
     for (Py_ssize_t i = 0; i < L->nd && ok; i++) ok = I(a[1])[i] >= 0 && I(a[1])[i] < 3;
@@ -454,31 +466,11 @@ static PyObject *indirect_pre(PyObject *self, PyObject *const *args, Py_ssize_t 
     return PyBool_FromLong(ok);
 }
 
-static PyObject *indirect_gather(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
-{
-    (void)self;
-    if (nargs != 1) {
-        PyErr_SetString(PyExc_TypeError, "indirect_gather(law)");
-        return NULL;
-    }
-    Law *L = law_of(args[0]);
-    if (L == NULL) return NULL;
-    const double *e = D(L->d);
-    double *out = D(L->theta);
-    const Py_ssize_t n = L->nt;
-    for (Py_ssize_t i = 0; i < n; i++) out[i] = e[L->idx[i]];
-    for (Py_ssize_t j = 1; j < L->ng; j++) {
-        const Py_ssize_t *ix = L->idx + j * n;
-        for (Py_ssize_t i = 0; i < n; i++) out[i] = out[i] * e[ix[i]];
-    }
-    Py_RETURN_NONE;
-}
-
 static PyObject *indirect_post(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     (void)self;
-    if (nargs != 5) {
-        PyErr_SetString(PyExc_TypeError, "indirect_post(law, s, u1N, u3N, dw)");
+    if (nargs != 3) {
+        PyErr_SetString(PyExc_TypeError, "indirect_post(law, s, dw)");
         return NULL;
     }
     Law *L = law_of(args[0]);
@@ -488,18 +480,25 @@ static PyObject *indirect_post(PyObject *self, PyObject *const *args, Py_ssize_t
         return NULL;
     }
     L->pre_ok = 0;
-    const double u1N = PyFloat_AsDouble(args[2]), u3N = PyFloat_AsDouble(args[3]);
-    if (PyErr_Occurred()) return NULL;
     Arr a[2];
     memset(a, 0, sizeof a);
     if (state_of(args[1], &a[0], L)) return NULL;
-    if (take(args[4], &a[1], 1, 'd', "dw") || a[1].n != L->nt) {
+    if (take(args[2], &a[1], 1, 'd', "dw") || a[1].n != L->nt) {
         if (!PyErr_Occurred()) PyErr_SetString(PyExc_ValueError, "dw: expected theta's length");
         release(a, 2);
         return NULL;
     }
-    const double *k = L->k, *s = D(a[0]), *q = L->scr, *th = D(L->theta);
-    double *dw = D(a[1]);
+    const double *k = L->k, *s = D(a[0]), *q = L->scr, *e = D(L->d);
+    double *dw = D(a[1]), *th = D(L->theta);
+    const Py_ssize_t n = L->nt, n1 = L->n1;
+    /* RbfStack.early's products of the factors, then the NN terms float(w1.dot(th1)), float(w3.dot(th3)) */
+    for (Py_ssize_t i = 0; i < n; i++) th[i] = e[L->idx[i]];
+    for (Py_ssize_t j = 1; j < L->ng; j++) {
+        const Py_ssize_t *ix = L->idx + j * n;
+        for (Py_ssize_t i = 0; i < n; i++) th[i] = th[i] * e[ix[i]];
+    }
+    const double u1N = 0.0 + L->ddot(n1, s + 10, 1, th, 1);
+    const double u3N = 0.0 + L->ddot(n - n1, s + 10 + n1, 1, th + n1, 1);
     int ok = isfinite(u1N) && isfinite(u3N);
     const double x2d = s[4], x3d = s[5], Wg1 = s[6], Wg3 = s[7];
     const double V = q[S_V], x2 = q[S_X2], x3 = q[S_X3], x1t = q[S_X1T], qS = q[S_QS];
@@ -523,8 +522,8 @@ static PyObject *indirect_post(PyObject *self, PyObject *const *args, Py_ssize_t
     const double u = quot(-k[K_K3] * x3t + xdot3d - m3 * u3N - (1.0 - m3) * u3r, g3_hat, &ok);
     const double k1 = x1t * m1, k3 = x3t * m3;
     const double *w = s + 10;
-    for (Py_ssize_t i = 0; i < L->nt; i++) {
-        const double kk = i < L->n1 ? k1 : k3;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        const double kk = i < n1 ? k1 : k3;
         const double t = th[i] * kk;
         const double v = L->dw_d[i] * w[i];
         dw[i] = (t + v) * L->dw_g[i];
@@ -548,6 +547,24 @@ static PyObject *indirect_post(PyObject *self, PyObject *const *args, Py_ssize_t
     return t;
 }
 
+static PyObject *indirect_norms(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 2) {
+        PyErr_SetString(PyExc_TypeError, "indirect_norms(law, s)");
+        return NULL;
+    }
+    Law *L = law_of(args[0]);
+    if (L == NULL) return NULL;
+    Arr sa;
+    if (state_of(args[1], &sa, L)) return NULL;
+    const double *w = D(sa) + 10;
+    const double n1 = sqrt(0.0 + L->ddot(L->n1, w, 1, w, 1));
+    const double n3 = sqrt(0.0 + L->ddot(L->nt - L->n1, w + L->n1, 1, w + L->n1, 1));
+    release(&sa, 1);
+    return Py_BuildValue("(dd)", n1, n3);
+}
+
 static PyMethodDef methods[] = {
     {"factors", (PyCFunction)(void (*)(void))factors, METH_FASTCALL, "the RBF factors' exponents"},
     {"gather", (PyCFunction)(void (*)(void))gather, METH_FASTCALL, "the RBF basis as products of factors"},
@@ -555,8 +572,8 @@ static PyMethodDef methods[] = {
     {"euler", (PyCFunction)(void (*)(void))euler, METH_FASTCALL, "the state after one Euler step of the weights"},
     {"indirect_law", (PyCFunction)(void (*)(void))indirect_law, METH_FASTCALL, "the indirect laws' constants, checked once"},
     {"indirect_pre", (PyCFunction)(void (*)(void))indirect_pre, METH_FASTCALL, "the indirect laws up to the RBF inputs"},
-    {"indirect_gather", (PyCFunction)(void (*)(void))indirect_gather, METH_FASTCALL, "the indirect laws' RBF basis"},
     {"indirect_post", (PyCFunction)(void (*)(void))indirect_post, METH_FASTCALL, "the indirect laws from the NN terms on"},
+    {"indirect_norms", (PyCFunction)(void (*)(void))indirect_norms, METH_FASTCALL, "the norms of the NN weights"},
     {NULL, NULL, 0, NULL},
 };
 

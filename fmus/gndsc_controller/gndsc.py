@@ -25,6 +25,7 @@ from typing import Callable, Optional, Tuple
 import numpy as np
 
 from ..common import prefilter
+from ..common.kernels import numpy_ddot
 from .rbf import ARRAYS, RbfGrid, RbfStack
 from .switching import switch_function
 from ..hfv_plant.model import PlantParams
@@ -322,7 +323,7 @@ class Gndsc:
         # the indirect laws of evaluate in C (the paper's design, the default switching function)
         self._law = None
         if (p.design == INDIRECT and ARRAYS is not None and hasattr(ARRAYS, "indirect_law")
-                and self.B is self._default_B):
+                and self.B is self._default_B and not self._rbf._scaled and numpy_ddot() is not None):
             r1, r2 = p.r_i1, p.r_i2
             law = dict(zip(LAW_CONSTANTS[:23], self._cv[:23]))
             (law["w1s"], law["w1d"]), (law["w2s"], law["w2d"]), (law["w3s"], law["w3d"]) = self._cv[23][:3]
@@ -332,8 +333,8 @@ class Gndsc:
             where, c, nk = self._rbf._pass[True]
             d, theta = np.empty(len(where)), np.empty(n)  # scratch of every evaluation (see _evaluate_compiled)
             self._law = (ARRAYS.indirect_law(np.array([float(law[k]) for k in LAW_CONSTANTS]), where, c, nk,
-                                             self._rbf._early_idx_t, n1, self._dw_d, self._dw_g, d, theta),
-                         d, theta, theta[:n1], theta[n1:])
+                                             self._rbf._early_idx_t, n1, self._dw_d, self._dw_g, d, theta,
+                                             numpy_ddot()), d)
 
     def _dw(self, w: np.ndarray, theta: np.ndarray, coef1: float, coef3: float) -> np.ndarray:
         if ARRAYS is not None:  # the statements below, element by element in C
@@ -505,24 +506,19 @@ class Gndsc:
         return ev
 
     def _evaluate_compiled(self, s: np.ndarray, y: Measurement) -> Optional[Evaluation]:
-        """The indirect design of :meth:`evaluate` with its scalar laws, the RBF factors and products
-        and the rates in C (``_arrays.c``: the same operations in the same order) around numpy's exp
-        and dot products: the same bits. None where the Python code would raise or meet a value that
-        is not finite: it runs then. ``d`` and ``theta`` are scratch, rewritten by every call."""
-        law, d, theta, th1, th3 = self._law
+        """The indirect design of :meth:`evaluate` in C (``_arrays.c``: the same operations in the
+        same order, numpy's BLAS for the dot products) around numpy's exp: the same bits. None where
+        the Python code would raise or meet a value that is not finite: it runs then. ``d`` is
+        scratch, rewritten by every call."""
+        law, d = self._law
         if not ARRAYS.indirect_pre(law, s, (y.V, y.h, y.gamma, y.theta, y.q)):
             return None
-        np.exp(d, out=d)  # the early factors (RbfStack.early: exp of the exponents, then products)
-        ARRAYS.indirect_gather(law)
-        if self._rbf._scaled:
-            self._rbf._scale(theta)
-        n1 = len(th1)
-        u1N = float(s[self.W:self.W + n1].dot(th1))
-        u3N = float(s[self.W + n1:].dot(th3))
-        dw = np.empty(len(theta))
-        r = ARRAYS.indirect_post(law, s, u1N, u3N, dw)
+        np.exp(d, out=d)  # the early RBF factors (RbfStack.early: exp of the exponents, then products)
+        dw = np.empty(self.size - self.W)
+        r = ARRAYS.indirect_post(law, s, dw)
         if r is None:
             return None
+        n1 = self.nn1.size
         ev = Evaluation(*r[:18], dw[:n1], dw[n1:], r[18], r[19])
         ev.dw = dw
         return ev
@@ -738,6 +734,8 @@ class Gndsc:
         return n
 
     def norms(self, s: np.ndarray) -> Tuple[float, float]:
+        if self._law is not None and ARRAYS is not None:  # the lines below in C, numpy's BLAS dot
+            return ARRAYS.indirect_norms(self._law[0], s)
         # np.linalg.norm of a 1-D float array is sqrt(x.dot(x)): the same, without its dispatch
         n1 = self.nn1.size
         w1, w3 = s[self.W:self.W + n1], s[self.W + n1:]

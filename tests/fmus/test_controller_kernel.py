@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+from fmus.common.kernels import numpy_ddot
 from fmus.gndsc_controller import gndsc as G
 from fmus.gndsc_controller import rbf
 from fmus.gndsc_controller.gndsc import Gndsc, GndscParams, Measurement
@@ -167,9 +168,27 @@ def test_indirect_laws_in_c_equal_python_bit_for_bit(switching, numpy_only):
     compiled = sum(c._evaluate_compiled(s, y) is not None for s, y in cases)
     assert compiled > 0.8 * len(cases)  # the C laws ran, not the Python code they fall back to
     fast = [_outcome(c, s, y) for s, y in cases]
+    norms = [c.norms(s) for s, _ in cases]
     numpy_only()
-    for (s, y), got in zip(cases, fast):
+    for (s, y), got, n in zip(cases, fast, norms):
         assert got == _outcome(c, s, y), (s[:10], y)
+        assert n == c.norms(s)
+
+
+def test_numpy_ddot_is_numpys_dot():
+    import ctypes
+    address = numpy_ddot()
+    if address is None:
+        pytest.skip("numpy's BLAS is not the wheels' ILP64 OpenBLAS here: the C laws are not used")
+    f = ctypes.CFUNCTYPE(ctypes.c_double, ctypes.c_int64, ctypes.c_void_p, ctypes.c_int64, ctypes.c_void_p,
+                         ctypes.c_int64)(address)
+    rng = np.random.default_rng(7)
+    naive_differs = 0
+    for n in rng.integers(1, 400, 300):
+        a, b = rng.normal(size=n) * 10.0 ** rng.uniform(-4, 4, n), rng.normal(size=n)
+        assert float(a.dot(b)) == 0.0 + f(int(n), a.ctypes.data, 1, b.ctypes.data, 1)
+        naive_differs += float(a.dot(b)) != math.fsum(a * b)
+    assert naive_differs > 0  # the order of the sum matters: the check can tell one BLAS from another
 
 
 @needs_kernel
@@ -181,10 +200,11 @@ def test_indirect_laws_in_c_only_where_they_are_the_papers():
 @needs_kernel
 def test_indirect_law_checks_its_arrays_once_with_clear_errors():
     c = Gndsc(GndscParams(design=1))
-    law, d, theta = c._law[:3]
+    law, d = c._law
+    theta = np.empty(c.size - c.W)
     where, cc, nk = c._rbf._pass[True]
     K = np.array([float(c._cv[0])] * len(G.LAW_CONSTANTS))
-    args = [K, where, cc, nk, c._rbf._early_idx_t, c.nn1.size, c._dw_d, c._dw_g, d, theta]
+    args = [K, where, cc, nk, c._rbf._early_idx_t, c.nn1.size, c._dw_d, c._dw_g, d, theta, numpy_ddot()]
     ARRAYS.indirect_law(*args)  # the arrays as the controller passes them
     for k, bad in ((0, K[:-1]), (1, where + 3), (5, len(theta) + 1), (8, d[:-1])):
         with pytest.raises(ValueError, match="expected 45 constants K"):
@@ -194,13 +214,15 @@ def test_indirect_law_checks_its_arrays_once_with_clear_errors():
     with pytest.raises(TypeError, match="where: expected a contiguous intp array"):
         ARRAYS.indirect_law(K, cc, *args[2:])
     with pytest.raises(ValueError, match="read-only"):
-        ARRAYS.indirect_law(*args[:9], _read_only(len(theta)))
+        ARRAYS.indirect_law(*args[:9], _read_only(len(theta)), args[10])
+    with pytest.raises(ValueError, match="address of numpy's cblas_ddot"):
+        ARRAYS.indirect_law(*args[:10], 0)
     with pytest.raises(TypeError, match="tuple of 5 floats"):
         ARRAYS.indirect_pre(law, np.zeros(c.size), (1.0,) * 4)
     with pytest.raises(ValueError, match=f"s: expected {c.size} entries"):
         ARRAYS.indirect_pre(law, np.zeros(c.size - 1), (1.0,) * 5)
     with pytest.raises(ValueError, match="PyCapsule_GetPointer|capsule"):
-        ARRAYS.indirect_gather(object())
+        ARRAYS.indirect_norms(object(), np.zeros(c.size))
     assert ARRAYS.indirect_pre(law, np.zeros(c.size), (math.nan,) * 5) is False  # Python's turn
     with pytest.raises(RuntimeError, match="indirect_pre did not succeed"):
-        ARRAYS.indirect_post(law, np.zeros(c.size), 0.0, 0.0, np.empty(len(theta)))
+        ARRAYS.indirect_post(law, np.zeros(c.size), np.empty(len(theta)))
