@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import contextvars
 import copy
+import keyword
 import math
 import operator
 import sys
@@ -58,6 +59,19 @@ UNITS: Dict[str, Dict[str, float]] = {
     "lbf": {"kg": 1, "m": 1, "s": -2, "factor": 4.4482216152605},
     "lbf/ft2": {"kg": 1, "m": -1, "s": -2, "factor": 4.4482216152605 / 0.3048 ** 2},
 }
+
+
+def attr_setter(names: Sequence[str]):
+    """``f(obj, values)``: ``obj.<names[0]>, obj.<names[1]>, ... = values`` as one generated statement
+    (as dataclasses make ``__init__``): a few times cheaper than ``obj.__dict__.update(zip(...))``,
+    which also takes the instance's attributes out of CPython's inline storage. ``names`` are
+    identifiers; ``values`` has exactly ``len(names)`` items."""
+    bad = [n for n in names if not n.isidentifier() or keyword.iskeyword(n)]
+    if bad or not names:
+        raise ValueError(f"attribute names expected, not {bad or list(names)!r}")
+    ns: Dict[str, Any] = {}
+    exec(f"def set_attrs(o, v):\n    {', '.join('o.' + n for n in names)}, = v\n", ns)  # noqa: S102
+    return ns["set_attrs"]
 
 
 def quiet_runner(numpy_major: Optional[int] = None):
@@ -304,13 +318,13 @@ class SlaveCore:
         self._stop_time = None if stop_time is None else float(stop_time)
 
     def _set_floats(self, vrs, values):
-        names = self._real_setters.get(tuple(vrs))
-        if names is None:
-            names = self._real_setter(tuple(vrs))
-        if names and not self._bad_inputs:
+        put = self._real_setters.get(tuple(vrs))
+        if put is None:
+            put = self._real_setter(tuple(vrs))
+        if put and not self._bad_inputs:
             total = sum(values)
             if total - total == 0.0:  # every value finite: what the loop below does, at once
-                self.__dict__.update(zip(names, values))
+                put(self, values)
                 self._dirty = True
                 return
         plain = self._plain
@@ -334,14 +348,17 @@ class SlaveCore:
         self._dirty = True
 
     def _real_setter(self, key: Tuple[int, ...]):
-        """The attribute names of a batch of plain Real value references, or False (the loop of
-        :meth:`_set_floats`): each must be a plain instance attribute, not a class attribute."""
+        """The setter (:func:`attr_setter`) of a batch of plain Real value references, or False (the
+        loop of :meth:`_set_floats`): each must be a plain instance attribute, not a class attribute,
+        named by an identifier, and named once."""
         plain, cls = self._plain, type(self)
         ok = key and all(vr in plain and not hasattr(cls, plain[vr]) for vr in key)
-        names = tuple(plain[vr] for vr in key) if ok else False
+        names = tuple(plain[vr] for vr in key) if ok else ()
+        ok = ok and len(set(names)) == len(names) and all(n.isidentifier() and not keyword.iskeyword(n) for n in names)
+        put = attr_setter(names) if ok else False
         if len(self._real_setters) < 256:
-            self._real_setters[key] = names
-        return names
+            self._real_setters[key] = put
+        return put
 
     def _refresh(self):
         """Bring the outputs up to date with the inputs.

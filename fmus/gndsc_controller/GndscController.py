@@ -12,6 +12,7 @@ import operator
 
 import numpy as np
 
+from ..common.core import attr_setter
 from ..common.slave import Bound, CoSimSlave, NONNEGATIVE, POSITIVE
 from .gndsc import Evaluation, Gndsc, GndscParams, Measurement
 
@@ -121,9 +122,10 @@ OUTPUTS = {
     "vartheta3": ("1", "robust gain estimate vartheta_3 (direct)", (), True),
 }
 
-#: the outputs that are fields of the evaluation, and one getter for all of them
+#: the outputs that are fields of the evaluation, one getter for all of them and one setter
 _EV_OUTPUTS = tuple(n for n in OUTPUTS if n in {f.name for f in dataclasses.fields(Evaluation)})
 _EV_GET = operator.attrgetter(*_EV_OUTPUTS)
+_EV_SET = attr_setter(_EV_OUTPUTS)
 
 
 class GndscController(CoSimSlave):
@@ -187,7 +189,7 @@ class GndscController(CoSimSlave):
         y = self._measurement()
         ev = c.evaluate(self.xc, y)
         self._ev, self._ev_y = ev, y  # advance uses both (doStep evaluates first if an input changed)
-        self.__dict__.update(zip(_EV_OUTPUTS, _EV_GET(ev)))  # plain attributes (core); Python floats
+        _EV_SET(self, _EV_GET(ev))  # plain attributes (core); Python floats
         head = self.xc[:c.W].tolist()
         self.x2d = head[c.X2D]
         self.x3d = head[c.X3D]

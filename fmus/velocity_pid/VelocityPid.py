@@ -37,10 +37,10 @@ class VelocityPid(CoSimSlave):
         self.r = np.zeros(3)
         self.I = 0.0
         self.x_f = 0.0
+        self._gains_cache = self._gains_key = None
 
     def _state_restored(self):
-        self.__dict__.pop("_gains_cache", None)  # rebuilt from the restored parameters
-        self.__dict__.pop("_gains_key", None)
+        self._gains_cache = self._gains_key = None  # rebuilt from the restored parameters
 
     def check_parameters(self):
         if self.Phi_min >= self.Phi_max:
@@ -48,10 +48,10 @@ class VelocityPid(CoSimSlave):
         return []
 
     def _gains(self):
-        if self._stepped and "_gains_cache" in self.__dict__:
+        if self._stepped and self._gains_cache is not None:
             return self._gains_cache  # parameters are fixed after initialization
         key = (self.Kp, self.Ki, self.Kd, self.T_f, bool(self.limits), self.Phi_min, self.Phi_max)
-        if key != self.__dict__.get("_gains_key"):  # built once per parameter set, not twice a step
+        if key != self._gains_key:  # built once per parameter set, not twice a step
             self._gains_cache, self._gains_key = PidGains(*key), key
         return self._gains_cache
 
