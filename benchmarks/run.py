@@ -89,8 +89,10 @@ def machine() -> dict:
         from fmus.hfv_plant import model as plant_model
         info["plant_kernel"] = "compiled" if plant_model.KERNEL is not None else "python"
         info["controller_kernel"] = "compiled" if rbf.ARRAYS is not None else "python"
+        from fmus.gndsc_controller.gndsc import Gndsc, GndscParams
+        info["controller_laws"] = "compiled" if Gndsc(GndscParams())._law is not None else "python"
     except (ImportError, AttributeError):
-        info["plant_kernel"] = info["controller_kernel"] = None
+        info["plant_kernel"] = info["controller_kernel"] = info["controller_laws"] = None
     try:
         from importlib.metadata import version
         info["libcosimpy"] = version("libcosimpy")
@@ -536,7 +538,8 @@ def main(argv=None) -> int:
     info = machine()
     print(f"machine: {info['cpu']}, {info['nproc']} cores, Python {info['python']}, "
           f"fmpy {info['fmpy']}, libcosimpy {info['libcosimpy']}, ecospy {info['ecospy']}, commit {info.get('git')}, "
-          f"plant RK4 {info['plant_kernel']}, controller array steps {info['controller_kernel']}")
+          f"plant RK4 {info['plant_kernel']}, controller array steps {info['controller_kernel']}, "
+          f"indirect laws {info.get('controller_laws')}")
     print(f"closed loop {stop:g} s, reps {reps} (median), steps {', '.join(f'{h * 1e3:g} ms' for h in steps)}, "
           f"load average {os.getloadavg()[0]:.2f}")
     info["loadavg_start"] = os.getloadavg()

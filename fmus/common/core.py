@@ -430,6 +430,8 @@ class SlaveCore:
             self._structure()
             pos = {n: k for k, n in enumerate(self._outputs)}
             item = operator.itemgetter(*(pos[n] for n in names)) if all(n in pos for n in names) else None
+            if names == list(self._outputs) and len(names) > 1:
+                item = tuple  # every output in order: the tuple itself (list() of it is the answer)
             getter = (item, operator.attrgetter(*names), len(key) == 1)
         if len(self._real_getters) < 256:
             self._real_getters[key] = getter
