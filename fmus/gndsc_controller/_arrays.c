@@ -219,11 +219,11 @@ static PyObject *euler(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 }
 
 /* ---- the indirect design's laws (gndsc.py, Gndsc.evaluate, design 1), around numpy's exp ----
- * indirect_law(K, where, c, nk, idx, n1, dw_d, dw_g, d, theta, ddot) -> law
+ * indirect_law(K, where, c, nk, idx, n1, dw_d, dw_g, d, theta, ddot, dgemv) -> law
  *     checks and copies the constants once: K in the order of enum K below (gndsc.LAW_CONSTANTS),
  *     the RBF factors (where, c, nk, as factors()), the gathers idx (as gather()), the rates' n1, d
  *     and g (as rates()); holds the caller's scratch arrays d (exponents, then exp in place) and theta;
- *     ddot: the address of the cblas_ddot numpy's dot calls (kernels.numpy_ddot).
+ *     ddot, dgemv: the addresses of the cblas_ddot and cblas_dgemv numpy's dot calls (kernels.numpy_blas).
  * indirect_pre(law, s, y) -> bool        the laws up to the RBF inputs and d = their factors'
  *     exponents. False where Python would raise or a value is not finite: the caller runs the Python code.
  * indirect_post(law, s, dw) -> tuple of 20 floats or None
@@ -231,6 +231,9 @@ static PyObject *euler(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
  *     laws from there on and the rates into dw: (delta_e, h_r, e_h, gamma_d, gammadot_d, x1t, x2c, x2t,
  *     x3c, x3t, xdot2d, xdot3d, m1, m3, u1N, u3N, u1r, u3r, dWg1, dWg3); None as above.
  * indirect_norms(law, s) -> (norm of w1, norm of w3)   math.sqrt(w.dot(w)) of Gndsc.norms
+ * indirect_advance(law, out, s, dw, h, h_cmd, hold, e_h, x2c, x3c, dWg1, dWg3)
+ *     Gndsc.advance of the indirect design (no limit holding anything): out = the state after h;
+ *     hold = the prefilter's Ad (3x3, row by row), Bd (3), exp(-h/alpha2), exp(-h/alpha3).
  * Every operation is Python's, in its order: math.exp, sin, tanh, sqrt and float ** are libm's exp,
  * sin, tanh, sqrt and pow, as in CPython's math module and float type.
  */
@@ -239,12 +242,15 @@ static PyObject *euler(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 #include <stdlib.h>
 
 typedef double (*ddot_fn)(int64_t n, const double *x, int64_t incx, const double *y, int64_t incy);
+typedef void (*dgemv_fn)(int order, int trans, int64_t m, int64_t n, double alpha, const double *a, int64_t lda,
+                         const double *x, int64_t incx, double beta, double *y, int64_t incy);
 
 enum K {
     K_HALF_RHO0, K_H0_REF, K_HS, K_S, K_M, K_G, K_CBAR, K_IYY, K_ABS_ZT, K_ABS_CL_0, K_ABS_CL_A,
     K_ABS_CM_A2, K_ABS_CM_A, K_ABS_CM_0, K_TB3, K_TB2, K_TB1, K_TB0, K_MARGIN, K_NEG_KH, K_KH, K_NEG_KI,
     K_KI, K_W1S, K_W1D, K_W2S, K_W2D, K_W3S, K_W3D, K_K1, K_K2, K_K3, K_W1, K_W3, K_GAMMA_G, K_DELTA_G,
-    K_ALPHA2, K_ALPHA3, K_SWITCHING, K_R1, K_R2, K_R1S, K_R2S, K_SPREAD, K_B, K_COUNT
+    K_ALPHA2, K_ALPHA3, K_SWITCHING, K_R1, K_R2, K_R1S, K_R2S, K_SPREAD, K_B, K_WG1_LO, K_WG1_HI, K_WG3_LO,
+    K_WG3_HI, K_COUNT
 };
 /* what indirect_pre leaves for indirect_post */
 enum SCR { S_V, S_X2, S_X3, S_H_R, S_E_H, S_GAMMA_D, S_GAMMADOT_D, S_X1T, S_QS, S_F1U, S_F3U, S_B1, S_B2,
@@ -258,6 +264,7 @@ typedef struct {
     Arr d, theta;                    /* the caller's scratch arrays, held */
     int pre_ok;                      /* indirect_pre ran and succeeded since the last post */
     ddot_fn ddot;                    /* numpy's BLAS dot (ILP64 cblas_ddot) */
+    dgemv_fn dgemv;                  /* numpy's BLAS matrix-vector product (ILP64 cblas_dgemv) */
 } Law;
 
 static const char LAW[] = "hfv_cosim.indirect_law";
@@ -300,16 +307,17 @@ static void *copy_of(const void *src, Py_ssize_t n, size_t size)
 static PyObject *indirect_law(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     (void)self;
-    if (nargs != 11 || !PyTuple_Check(args[4]) || PyTuple_Size(args[4]) < 1 || PyTuple_Size(args[4]) > 8) {
+    if (nargs != 12 || !PyTuple_Check(args[4]) || PyTuple_Size(args[4]) < 1 || PyTuple_Size(args[4]) > 8) {
         PyErr_SetString(PyExc_TypeError, "indirect_law(K, where, c, nk, idx: tuple of 1 to 8 index arrays, n1, "
-                        "dw_d, dw_g, d, theta, ddot)");
+                        "dw_d, dw_g, d, theta, ddot, dgemv)");
         return NULL;
     }
     const Py_ssize_t ng = PyTuple_Size(args[4]), n1 = PyLong_AsSsize_t(args[5]);
-    void *ddot = PyLong_AsVoidPtr(args[10]);
+    void *ddot = PyLong_AsVoidPtr(args[10]), *dgemv = PyLong_AsVoidPtr(args[11]);
     if (PyErr_Occurred()) return NULL;
-    if (ddot == NULL) {
-        PyErr_SetString(PyExc_ValueError, "indirect_law(): ddot: expected the address of numpy's cblas_ddot");
+    if (ddot == NULL || dgemv == NULL) {
+        PyErr_SetString(PyExc_ValueError, "indirect_law(): ddot, dgemv: expected the addresses of numpy's "
+                        "cblas_ddot and cblas_dgemv");
         return NULL;
     }
     Law *L = (Law *)calloc(1, sizeof(Law));
@@ -332,6 +340,7 @@ static PyObject *indirect_law(PyObject *self, PyObject *const *args, Py_ssize_t 
     L->ng = ng;
     L->n1 = n1;
     L->ddot = (ddot_fn)ddot;
+    L->dgemv = (dgemv_fn)dgemv;
     int ok = a[0].n == K_COUNT && a[2].n == L->nd && a[3].n == L->nd && L->d.n == L->nd && a[4].n == L->nt &&
              a[5].n == L->nt && n1 >= 0 && n1 <= L->nt;
     for (Py_ssize_t i = 0; i < L->nd && ok; i++) ok = I(a[1])[i] >= 0 && I(a[1])[i] < 3;
@@ -565,6 +574,60 @@ static PyObject *indirect_norms(PyObject *self, PyObject *const *args, Py_ssize_
     return Py_BuildValue("(dd)", n1, n3);
 }
 
+/* gndsc.proj, gndsc.project: min(max(p + h proj, lo), hi) as Python's min and max pick */
+static double project(double p, double tau, double h, double lo, double hi)
+{
+    const double r = (lo < p && p < hi) || (p <= lo && tau >= 0.0) || (p >= hi && tau <= 0.0) ? tau : 0.0;
+    const double x = p + h * r;
+    const double m = lo > x ? lo : x;
+    return hi < m ? hi : m;
+}
+
+static PyObject *indirect_advance(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 12) {
+        PyErr_SetString(PyExc_TypeError, "indirect_advance(law, out, s, dw, h, h_cmd, hold, e_h, x2c, x3c, dWg1, dWg3)");
+        return NULL;
+    }
+    Law *L = law_of(args[0]);
+    if (L == NULL) return NULL;
+    double v[7];
+    static const int at[7] = {4, 5, 7, 8, 9, 10, 11}; /* h, h_cmd, e_h, x2c, x3c, dWg1, dWg3 */
+    for (int i = 0; i < 7; i++) v[i] = PyFloat_AsDouble(args[at[i]]);
+    if (PyErr_Occurred()) return NULL;
+    const double h = v[0], h_cmd = v[1], e_h = v[2], x2c = v[3], x3c = v[4], dWg1 = v[5], dWg3 = v[6];
+    Arr a[4];
+    memset(a, 0, sizeof a);
+    if (take(args[1], &a[0], 1, 'd', "out") || state_of(args[2], &a[1], L) || take(args[3], &a[2], 0, 'd', "dw") ||
+        take(args[6], &a[3], 0, 'd', "hold")) {
+        release(a, 4);
+        return NULL;
+    }
+    if (a[0].n != a[1].n || a[2].n != L->nt || a[3].n != 14) {
+        release(a, 4);
+        PyErr_SetString(PyExc_ValueError, "indirect_advance(): out of s's length, dw of the weights' length and "
+                        "hold of 14 entries expected");
+        return NULL;
+    }
+    double *out = D(a[0]);
+    const double *s = D(a[1]), *dw = D(a[2]), *hd = D(a[3]), *k = L->k;
+    /* prefilter.held_step: Ad.dot(state) by numpy's BLAS, then + Bd * command in floats */
+    double r[3] = {0.0, 0.0, 0.0};
+    L->dgemv(101, 111, 3, 3, 1.0, hd, 3, s, 1, 0.0, r, 1);
+    const double head[10] = {r[0] + hd[9] * h_cmd, r[1] + hd[10] * h_cmd, r[2] + hd[11] * h_cmd,
+                             s[3] + h * e_h, x2c + (s[4] - x2c) * hd[12], x3c + (s[5] - x3c) * hd[13],
+                             project(s[6], dWg1, h, k[K_WG1_LO], k[K_WG1_HI]),
+                             project(s[7], dWg3, h, k[K_WG3_LO], k[K_WG3_HI]), s[8], s[9]};
+    for (int i = 0; i < 10; i++) out[i] = head[i];
+    for (Py_ssize_t i = 0; i < L->nt; i++) {
+        const double step = h * dw[i];
+        out[10 + i] = s[10 + i] + step;
+    }
+    release(a, 4);
+    Py_RETURN_NONE;
+}
+
 static PyMethodDef methods[] = {
     {"factors", (PyCFunction)(void (*)(void))factors, METH_FASTCALL, "the RBF factors' exponents"},
     {"gather", (PyCFunction)(void (*)(void))gather, METH_FASTCALL, "the RBF basis as products of factors"},
@@ -574,6 +637,7 @@ static PyMethodDef methods[] = {
     {"indirect_pre", (PyCFunction)(void (*)(void))indirect_pre, METH_FASTCALL, "the indirect laws up to the RBF inputs"},
     {"indirect_post", (PyCFunction)(void (*)(void))indirect_post, METH_FASTCALL, "the indirect laws from the NN terms on"},
     {"indirect_norms", (PyCFunction)(void (*)(void))indirect_norms, METH_FASTCALL, "the norms of the NN weights"},
+    {"indirect_advance", (PyCFunction)(void (*)(void))indirect_advance, METH_FASTCALL, "the indirect state after a step"},
     {NULL, NULL, 0, NULL},
 };
 

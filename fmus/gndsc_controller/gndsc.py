@@ -25,7 +25,7 @@ from typing import Callable, Optional, Tuple
 import numpy as np
 
 from ..common import prefilter
-from ..common.kernels import numpy_ddot
+from ..common.kernels import numpy_blas
 from .rbf import ARRAYS, RbfGrid, RbfStack
 from .switching import switch_function
 from ..hfv_plant.model import PlantParams
@@ -36,7 +36,8 @@ INDIRECT, DIRECT = 1, 2
 LAW_CONSTANTS = ("half_rho0", "h0_ref", "hs", "S", "m", "g", "cbar", "Iyy", "abs_zT", "abs_CL_0", "abs_CL_a",
                  "abs_CM_a2", "abs_CM_a", "abs_CM_0", "tb3", "tb2", "tb1", "tb0", "margin", "neg_kh", "kh",
                  "neg_ki", "ki", "w1s", "w1d", "w2s", "w2d", "w3s", "w3d", "k1", "k2", "k3", "w1", "w3",
-                 "gamma_g", "delta_g", "alpha2", "alpha3", "switching", "r1", "r2", "r1s", "r2s", "spread", "b")
+                 "gamma_g", "delta_g", "alpha2", "alpha3", "switching", "r1", "r2", "r1s", "r2s", "spread", "b",
+                 "Wg1_lo", "Wg1_hi", "Wg3_lo", "Wg3_hi")
 
 
 @dataclass
@@ -323,18 +324,19 @@ class Gndsc:
         # the indirect laws of evaluate in C (the paper's design, the default switching function)
         self._law = None
         if (p.design == INDIRECT and ARRAYS is not None and hasattr(ARRAYS, "indirect_law")
-                and self.B is self._default_B and not self._rbf._scaled and numpy_ddot() is not None):
+                and self.B is self._default_B and not self._rbf._scaled and numpy_blas() is not None):
             r1, r2 = p.r_i1, p.r_i2
             law = dict(zip(LAW_CONSTANTS[:23], self._cv[:23]))
             (law["w1s"], law["w1d"]), (law["w2s"], law["w2d"]), (law["w3s"], law["w3d"]) = self._cv[23][:3]
             law.update(k1=p.ind_k1, k2=p.ind_k2, k3=p.ind_k3, w1=p.w1, w3=p.w3, gamma_g=p.ind_gamma_g,
                        delta_g=p.ind_delta_g, alpha2=p.alpha2, alpha3=p.alpha3, switching=float(bool(p.switching)),
                        r1=r1, r2=r2, r1s=r1 * r1, r2s=r2 * r2, spread=p.spread, b=p.b_order)
+            (law["Wg1_lo"], law["Wg1_hi"]), (law["Wg3_lo"], law["Wg3_hi"]) = self.Wg1_bounds, self.Wg3_bounds
             where, c, nk = self._rbf._pass[True]
             d, theta = np.empty(len(where)), np.empty(n)  # scratch of every evaluation (see _evaluate_compiled)
             self._law = (ARRAYS.indirect_law(np.array([float(law[k]) for k in LAW_CONSTANTS]), where, c, nk,
                                              self._rbf._early_idx_t, n1, self._dw_d, self._dw_g, d, theta,
-                                             numpy_ddot()), d)
+                                             *numpy_blas()), d)
 
     def _dw(self, w: np.ndarray, theta: np.ndarray, coef1: float, coef3: float) -> np.ndarray:
         if ARRAYS is not None:  # the statements below, element by element in C
@@ -679,11 +681,18 @@ class Gndsc:
         if hold is None:
             # h also as a 0-d array: numpy multiplies by it as by the float, without converting a
             # Python scalar on every call (~0.5 us)
-            hold = (prefilter.held(p.wn1, p.wn2, p.zeta, h), math.exp(-h / p.alpha2), math.exp(-h / p.alpha3),
-                    np.array(h))
+            zoh = prefilter.held(p.wn1, p.wn2, p.zeta, h)
+            e2, e3 = math.exp(-h / p.alpha2), math.exp(-h / p.alpha3)
+            hold = (zoh, e2, e3, np.array(h), np.array([*zoh[0].ravel().tolist(), *zoh[1], e2, e3]))
             if len(self._hold) < 64:
                 self._hold[h] = hold
-        zoh, e2, e3, h_arr = hold
+        zoh, e2, e3, h_arr, flat = hold
+        if (self._law is not None and ev.dw is not None and not (ev.freeze_int or ev.freeze_adapt)
+                and ARRAYS is not None):  # the lines below for this case, in C (numpy's BLAS for Ad @ r)
+            n = np.empty(len(s))
+            ARRAYS.indirect_advance(self._law[0], n, s, ev.dw, h, y.h_cmd, flat, ev.e_h, ev.x2c, ev.x3c,
+                                    ev.dWg1, ev.dWg3)
+            return n
         _, _, _, int_e_h, x2d, x3d, Wg1, Wg3, th1_hat, th3_hat = s[:self.W].tolist()
         r0, r1, r2 = prefilter.held_step(zoh, s[self.R], y.h_cmd)
         if ev.freeze_int or ev.freeze_adapt:  # BEYOND THE PAPER: anti-windup of the practical variant

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from fmus.common.kernels import numpy_ddot
+from fmus.common.kernels import numpy_blas
 from fmus.gndsc_controller import gndsc as G
 from fmus.gndsc_controller import rbf
 from fmus.gndsc_controller.gndsc import Gndsc, GndscParams, Measurement
@@ -175,20 +175,54 @@ def test_indirect_laws_in_c_equal_python_bit_for_bit(switching, numpy_only):
         assert n == c.norms(s)
 
 
-def test_numpy_ddot_is_numpys_dot():
+@needs_kernel
+def test_indirect_advance_in_c_equals_python_bit_for_bit(numpy_only):
+    # the state after a step from random states (the estimates inside, on and beyond their projection
+    # bounds), rates and steps
+    c = Gndsc(GndscParams(design=1, alpha3=0.03))  # the DSC filters' factors apart
+    rng = np.random.default_rng(30)
+    cases = []
+    for s, y in _law_cases(c, rng, 600):
+        try:
+            with np.errstate(all="ignore"):
+                ev = c.evaluate(s, y)
+        except (ArithmeticError, ValueError):
+            continue
+        if not math.isfinite(ev.delta_e):
+            continue
+        (lo1, hi1), (lo3, hi3) = c.Wg1_bounds, c.Wg3_bounds
+        s[6] = float(rng.choice([lo1, hi1, 0.5 * (lo1 + hi1), lo1 - 1e-3, hi1 * 1.01]))
+        s[7] = float(rng.choice([lo3, hi3, 0.5 * (lo3 + hi3), lo3 * 1.01, hi3 + 1e-9]))
+        ev.dWg1, ev.dWg3 = float(rng.normal(0, 1e-2)), float(rng.normal(0, 1e-4))
+        cases.append((s, ev, y, float(rng.choice([0.01, 0.001, 0.02, 0.005]))))
+    assert len(cases) > 400
+    fast = [c.advance(s, ev, y, h) for s, ev, y, h in cases]
+    numpy_only()
+    for (s, ev, y, h), got in zip(cases, fast):
+        assert same_bits(got, c.advance(s, ev, y, h))
+
+
+def test_numpy_blas_is_numpys_dot():
     import ctypes
-    address = numpy_ddot()
-    if address is None:
+    blas = numpy_blas()
+    if blas is None:
         pytest.skip("numpy's BLAS is not the wheels' ILP64 OpenBLAS here: the C laws are not used")
-    f = ctypes.CFUNCTYPE(ctypes.c_double, ctypes.c_int64, ctypes.c_void_p, ctypes.c_int64, ctypes.c_void_p,
-                         ctypes.c_int64)(address)
+    i64, ptr, dbl = ctypes.c_int64, ctypes.c_void_p, ctypes.c_double
+    ddot = ctypes.CFUNCTYPE(dbl, i64, ptr, i64, ptr, i64)(blas.ddot)
+    dgemv = ctypes.CFUNCTYPE(None, ctypes.c_int, ctypes.c_int, i64, i64, dbl, ptr, i64, ptr, i64, dbl, ptr,
+                             i64)(blas.dgemv)
     rng = np.random.default_rng(7)
     naive_differs = 0
     for n in rng.integers(1, 400, 300):
         a, b = rng.normal(size=n) * 10.0 ** rng.uniform(-4, 4, n), rng.normal(size=n)
-        assert float(a.dot(b)) == 0.0 + f(int(n), a.ctypes.data, 1, b.ctypes.data, 1)
+        assert float(a.dot(b)) == 0.0 + ddot(int(n), a.ctypes.data, 1, b.ctypes.data, 1)
         naive_differs += float(a.dot(b)) != math.fsum(a * b)
     assert naive_differs > 0  # the order of the sum matters: the check can tell one BLAS from another
+    for _ in range(2000):  # the prefilter's 3x3 product, from a state vector's head as in Gndsc.advance
+        A, s = rng.normal(size=(3, 3)) * 10.0 ** rng.uniform(-5, 5, (3, 3)), rng.normal(size=13)
+        y = np.zeros(3)
+        dgemv(101, 111, 3, 3, 1.0, A.ctypes.data, 3, s.ctypes.data, 1, 0.0, y.ctypes.data, 1)
+        assert A.dot(s[:3]).tobytes() == y.tobytes()
 
 
 @needs_kernel
@@ -204,19 +238,19 @@ def test_indirect_law_checks_its_arrays_once_with_clear_errors():
     theta = np.empty(c.size - c.W)
     where, cc, nk = c._rbf._pass[True]
     K = np.array([float(c._cv[0])] * len(G.LAW_CONSTANTS))
-    args = [K, where, cc, nk, c._rbf._early_idx_t, c.nn1.size, c._dw_d, c._dw_g, d, theta, numpy_ddot()]
+    args = [K, where, cc, nk, c._rbf._early_idx_t, c.nn1.size, c._dw_d, c._dw_g, d, theta, *numpy_blas()]
     ARRAYS.indirect_law(*args)  # the arrays as the controller passes them
     for k, bad in ((0, K[:-1]), (1, where + 3), (5, len(theta) + 1), (8, d[:-1])):
-        with pytest.raises(ValueError, match="expected 45 constants K"):
+        with pytest.raises(ValueError, match="expected 49 constants K"):
             ARRAYS.indirect_law(*args[:k], bad, *args[k + 1:])
     with pytest.raises(ValueError, match="index arrays"):
         ARRAYS.indirect_law(*args[:4], (c._rbf._early_idx_t[0] + len(d),), *args[5:])
     with pytest.raises(TypeError, match="where: expected a contiguous intp array"):
         ARRAYS.indirect_law(K, cc, *args[2:])
     with pytest.raises(ValueError, match="read-only"):
-        ARRAYS.indirect_law(*args[:9], _read_only(len(theta)), args[10])
-    with pytest.raises(ValueError, match="address of numpy's cblas_ddot"):
-        ARRAYS.indirect_law(*args[:10], 0)
+        ARRAYS.indirect_law(*args[:9], _read_only(len(theta)), *args[10:])
+    with pytest.raises(ValueError, match="addresses of numpy's cblas_ddot and cblas_dgemv"):
+        ARRAYS.indirect_law(*args[:11], 0)
     with pytest.raises(TypeError, match="tuple of 5 floats"):
         ARRAYS.indirect_pre(law, np.zeros(c.size), (1.0,) * 4)
     with pytest.raises(ValueError, match=f"s: expected {c.size} entries"):
