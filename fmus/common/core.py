@@ -74,6 +74,21 @@ def attr_setter(names: Sequence[str]):
     return ns["set_attrs"]
 
 
+def attrs_getter(obj: Any, names: Sequence[str]):
+    """``f(obj) -> tuple`` of ``obj``'s attributes ``names``, for this ``obj`` only: item look-ups in its
+    instance dict where each name is an instance attribute the class does not define (about a fifth
+    of ``getattr``'s cost on an instance with many attributes), else ``operator.attrgetter``."""
+    d = getattr(obj, "__dict__", None)
+    cls = type(obj)
+    if names and d is not None and all(n in d and not hasattr(cls, n) for n in names):
+        g = operator.itemgetter(*names)
+        return (lambda o: g(d)) if len(names) > 1 else (lambda o: (g(d),))
+    if not names:
+        return lambda o: ()
+    g = operator.attrgetter(*names)
+    return g if len(names) > 1 else (lambda o: (g(o),))
+
+
 def quiet_runner(numpy_major: Optional[int] = None):
     """``run(fn, *args)``: ``fn(*args)`` with numpy's floating-point warnings off, the caller's numpy
     settings untouched. numpy >= 2 keeps them in a context variable: the calls run in a context of
@@ -137,6 +152,7 @@ class Bound:
 #: Relative tolerance (absolute below 1 s) for times passed by the importer, as the Reference FMUs'
 #: ``isClose``: libcosim, for one, passes times computed from integer nanoseconds.
 TIME_RTOL = 1e-9
+_INF = math.inf
 
 
 def time_close(a: float, b: float) -> bool:
@@ -211,6 +227,7 @@ class SlaveCore:
         self._eval_problem: Optional[str] = None
         self.time = 0.0
         self._stop_time: Optional[float] = None
+        self._stop_or_inf = math.inf  # the stop time, inf without one (doStep's fast path)
         self._vr_by_name: Dict[str, int] = {}
         # fast paths (see _plain_real): Real variables with the library's default getter/setter
         self._plain: Dict[int, str] = {}
@@ -223,10 +240,7 @@ class SlaveCore:
         self._own_state = (cls._get_fmu_state is not SlaveCore._get_fmu_state
                            or cls._set_fmu_state is not SlaveCore._set_fmu_state)
         self._quiet = quiet_runner()  # call a function with numpy's warnings off (module docstring)
-        hidden = tuple(self.hidden_state)
-        self._hidden_get = (operator.attrgetter(*hidden) if len(hidden) > 1
-                            else (lambda o, _g=operator.attrgetter(*hidden): (_g(o),)) if hidden
-                            else (lambda o: ()))
+        self._hidden_get = attrs_getter(self, tuple(self.hidden_state))  # (again in _structure)
 
     # ---- declaration -------------------------------------------------------------------------
     def _variable(self, var: Var):
@@ -316,6 +330,7 @@ class SlaveCore:
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
         self.time = float(start_time)
         self._stop_time = None if stop_time is None else float(stop_time)
+        self._stop_or_inf = math.inf if stop_time is None else self._stop_time
 
     def _set_floats(self, vrs, values):
         put = self._real_setters.get(tuple(vrs))
@@ -377,9 +392,8 @@ class SlaveCore:
             self.initialize()
         if self._cache_key != len(self.vars):
             self._structure()
-        before = self._good
-        if before is None:
-            before = self._outputs_get(self)
+        if self._good is None:  # the outputs kept if the evaluation fails: the start values
+            self._good = self._outputs_get(self)
         try:
             self.update_outputs()
         except (ArithmeticError, ValueError) as e:
@@ -392,9 +406,8 @@ class SlaveCore:
             bad = next(n for n in self._outputs if not math.isfinite(getattr(self, n)))
             self._eval_problem = (f"output {bad} would be {getattr(self, bad)} at t = {self.time} s with the "
                                   "current inputs: the last finite outputs are kept and doStep is refused")
-            for name, value in zip(self._outputs, before):
+            for name, value in zip(self._outputs, self._good):
                 setattr(self, name, value)
-            self._good = before
             self.log(self._eval_problem, status=self._ERROR)
             return
         self._good = now
@@ -442,9 +455,8 @@ class SlaveCore:
         if self._cache_key != len(self.vars):
             outputs = self._names("output")
             self._outputs = outputs
-            self._outputs_get = (operator.attrgetter(*outputs) if len(outputs) > 1
-                                 else (lambda o, _g=operator.attrgetter(*outputs): (_g(o),)) if outputs
-                                 else (lambda o: ()))
+            self._outputs_get = attrs_getter(self, outputs)
+            self._hidden_get = attrs_getter(self, tuple(self.hidden_state))
             self._cache_key = len(self.vars)
 
     def _refuse(self, msg: str) -> bool:
@@ -452,14 +464,14 @@ class SlaveCore:
         return False
 
     def do_step(self, current_time: float, step_size: float) -> bool:
-        stop, now = self._stop_time, self.time
-        # the importer's time equals the FMU's or is close to it (time_close: a time computed as
-        # start + n h differs from the FMU's t + h in the last bits at most steps)
-        if not ((current_time == now or abs(current_time - now) <= TIME_RTOL * max(1.0, abs(current_time), abs(now)))
-                and abs(current_time) < math.inf and 0.0 < step_size < math.inf
-                and not self._param_problems and not self._bad_inputs
-                and (stop is None or current_time + step_size <= stop)):
-            refused = self._check_step(current_time, step_size)  # the checks one by one, with messages
+        # the fast path: the importer's time within TIME_RTOL of the FMU's (a time computed as
+        # start + n h differs from the FMU's t + h in the last bits at most steps; the FMU's time is
+        # finite, so is the importer's then), a finite step > 0 that ends by the stop time, no
+        # parameter or input refused. Anything else: the checks one by one, with messages
+        d = current_time - self.time
+        if not (-TIME_RTOL <= d <= TIME_RTOL and 0.0 < step_size < _INF and current_time + step_size <= self._stop_or_inf
+                and not self._param_problems and not self._bad_inputs):
+            refused = self._check_step(current_time, step_size)
             if refused is not None:
                 return refused
         return self._quiet(self._step, current_time, step_size)
@@ -470,7 +482,9 @@ class SlaveCore:
             self._refresh()
         if self._eval_problem:
             return self._refuse(self._eval_problem)
-        saved = self._step_snapshot()
+        # _step_snapshot, inlined
+        saved = (self._get_fmu_state() if self._own_state
+                 else (self._hidden_get(self), self._dirty, self._stepped))
         err = self.advance(current_time, step_size)
         if err is None:
             self._stepped = True

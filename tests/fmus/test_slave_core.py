@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from fmus.common.core import attr_setter
+from fmus.common.core import attr_setter, attrs_getter
 from fmus.velocity_pid.VelocityPid import VelocityPid
 
 
@@ -44,3 +44,32 @@ def test_batch_of_inputs_is_set_and_a_non_finite_one_refused_with_its_name():
     s.set_real(vr, [7950.0, 8300.0])
     assert not s._bad_inputs and s.V == 7950.0
     assert s.do_step(0.0, 0.01) is True
+
+
+def test_do_step_fast_path_refuses_what_the_checks_refuse():
+    s = _pid()
+    s.setup_experiment(0.0, 0.05, None)
+    assert s.do_step(0.0, 0.01) is True
+    assert s.do_step(0.01 + 1e-13, 0.01) is True  # the importer's time in the last bits: taken
+    for t, h, why in ((0.5, 0.01, "expected the FMU's current time"), (0.02, 0.0, "expected a finite value > 0"),
+                      (0.02, math.inf, "expected a finite value > 0"), (math.nan, 0.01, "expected a finite value"),
+                      (0.02, 0.04, "after the stop time")):
+        before = (s.time, s.I, s.x_f, s.r.tolist())
+        assert s.do_step(t, h) is False
+        assert why in s._get_log_queue()[-1].msg
+        assert (s.time, s.I, s.x_f, s.r.tolist()) == before  # a refused step leaves the FMU as it was
+    assert s.do_step(0.02, 0.03) is True  # ends at the stop time
+
+
+def test_attrs_getter_reads_instance_attributes_and_falls_back_for_class_ones():
+    class O:
+        @property
+        def p(self):
+            return 5.0
+
+    o = O()
+    o.a, o.b = 1.0, 2.0
+    get = attrs_getter(o, ("a", "b"))
+    o.a = 3.0
+    assert get(o) == (3.0, 2.0) and attrs_getter(o, ("b",))(o) == (2.0,) and attrs_getter(o, ())(o) == ()
+    assert attrs_getter(o, ("a", "p"))(o) == (3.0, 5.0)  # a property: getattr
