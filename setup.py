@@ -1,5 +1,6 @@
 """The optional C kernels (fmus/hfv_plant/_rk4.c: the plant's RK4; fmus/gndsc_controller/_arrays.c:
-the controller's elementwise array steps); everything else is in pyproject.toml.
+the controller's array steps and indirect laws; cosim/_fmicall.c: the master's FMI calls of a
+step); everything else is in pyproject.toml.
 
 Each kernel repeats the Python code's floating-point operations in their order, so it must be built
 without fused multiply-add or other rewrites: -ffp-contract=off -fno-builtin (GCC, Clang). A build
@@ -23,7 +24,9 @@ setup(
     ext_modules=[Extension("fmus.hfv_plant._rk4", ["fmus/hfv_plant/_rk4.c"], py_limited_api=True,
                            optional=True, extra_compile_args=STRICT_FP),
                  Extension("fmus.gndsc_controller._arrays", ["fmus/gndsc_controller/_arrays.c"],
-                           py_limited_api=True, optional=True, extra_compile_args=STRICT_FP)],
+                           py_limited_api=True, optional=True, extra_compile_args=STRICT_FP),
+                 Extension("cosim._fmicall", ["cosim/_fmicall.c"], py_limited_api=True, optional=True,
+                           extra_compile_args=["-std=c99"])],
     cmdclass={"build_ext": StrictFpBuildExt},
     options={"bdist_wheel": {"py_limited_api": "cp310"}},  # one wheel for CPython 3.10 and newer
 )

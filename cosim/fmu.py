@@ -23,6 +23,16 @@ from cosim.structure import ParameterBinding, variables
 STATUS = ["ok", "warning", "discard", "error", "fatal", "pending"]
 
 
+def _load_fmicall():
+    """``cosim._fmicall`` (the step's three FMI 2.0 calls made from C, built by ``pip install`` where a
+    C compiler is found), or None: ctypes makes them then. ``HFV_COSIM_PURE_PYTHON=1`` switches it off."""
+    from fmus.common.kernels import load
+    return load("_fmicall", "cosim")
+
+
+_FMICALL = _load_fmicall()
+
+
 # ---- FMU adapter -------------------------------------------------------------------------------
 class _Logger:
     """One FMI logger callback for all instances; keeps the last messages of each instance."""
@@ -71,11 +81,15 @@ class FmuSlave:
         # fresh function pointers without argtypes: every argument is passed as a ctypes object of
         # the C type (no per-call conversion); see _raw
         self._lib = self.fmu.dll
+        self._nogil = True
         if str(md.generationTool or "").startswith("PythonFMU"):
             # an FMU that runs Python in this interpreter takes the GIL back at once on every call:
             # call it with the GIL held (ctypes.PyDLL), not released and taken back twice per call
             self._lib = ctypes.PyDLL(self.fmu.dll._name, handle=self.fmu.dll._handle)
+            self._nogil = False
         self._c_get, self._c_set, self._c_step = (self._raw(n) for n in ("fmi2GetReal", "fmi2SetReal", "fmi2DoStep"))
+        self._calls = _FMICALL  # the step's calls made from C where cosim._fmicall is built
+        self._step_fn = ctypes.cast(self._c_step, ctypes.c_void_p).value
         self._get_bufs: Dict[Tuple[int, ...], tuple] = {}
         self._set_bufs: Dict[Tuple[int, ...], tuple] = {}
         self.component = None
@@ -166,6 +180,16 @@ class FmuSlave:
             buf = (ctypes.c_double * n).from_address(out.ctypes.data)
             view = out
         c_get, args, fail, what = self._c_get, self._value_args(vr, n, buf), self._fail, self._NAMES["get"]
+        if self._calls is not None:  # the same call from C
+            call, fast = self._calls.get, (ctypes.cast(c_get, ctypes.c_void_p).value, self.component,
+                                           ctypes.addressof(vr), n, ctypes.addressof(buf), self._nogil)
+
+            def read(_keep=(vr, buf)):
+                st = call(*fast)
+                if st > 1:
+                    raise fail(what, st, self.time) from None
+                return view
+            return read
 
         def read():
             st = c_get(*args)
@@ -181,6 +205,15 @@ class FmuSlave:
         vr = (ctypes.c_uint * n)(*[self._in_vr[k] for k in idx])
         buf = (ctypes.c_double * n)()
         c_set, args, fail, what = self._c_set, self._value_args(vr, n, buf), self._fail, self._NAMES["set"]
+        if self._calls is not None:  # the same call from C
+            call, fast = self._calls.set, (ctypes.cast(c_set, ctypes.c_void_p).value, self.component,
+                                           ctypes.addressof(vr), n, ctypes.addressof(buf), self._nogil)
+
+            def write(_keep=(vr, buf)):
+                st = call(*fast)
+                if st > 1:
+                    raise fail(what, st, self.time) from None
+            return write, np.frombuffer(buf, dtype=np.float64)
 
         def write():
             st = c_set(*args)
@@ -206,6 +239,12 @@ class FmuSlave:
         b[0]()
 
     def do_step(self, t, h):
+        if self._calls is not None:  # the same call from C
+            st = self._calls.step(self._step_fn, self.component, t, h, self._nogil)
+            if st > 1:
+                raise self._fail(f"fmi2DoStep (h = {h:.10g} s)", st, t) from None
+            self.time = t + h
+            return
         ch = self._c_h
         if ch is None or ch.value != h:  # the step as a C double, made once while it stays the same
             ch = self._c_h = ctypes.c_double(h)
@@ -269,6 +308,7 @@ class FmuSlave3(FmuSlave):
     master takes whole steps and has no event mode)."""
 
     fmi_version = 3
+    _calls = None  # (cosim._fmicall makes FMI 2.0 calls only)
     _NAMES = {"get": "fmi3GetFloat64", "set": "fmi3SetFloat64", "get_state": ("fmi3GetFMUState", "getFMUState"),
               "set_state": ("fmi3SetFMUState", "setFMUState"), "free_state": ("fmi3FreeFMUState", "freeFMUState")}
 

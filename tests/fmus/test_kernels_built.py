@@ -16,8 +16,8 @@ KERNELS = [("fmus.hfv_plant._rk4", "fmus/hfv_plant/_rk4.c", "HfvPlant.fmu"),
            ("fmus.gndsc_controller._arrays", "fmus/gndsc_controller/_arrays.c", "GndscController.fmu")]
 
 
-@pytest.mark.parametrize("module, source, fmu", KERNELS)
-def test_kernel_is_built_where_a_compiler_is(module, source, fmu):
+@pytest.mark.parametrize("module, source", [k[:2] for k in KERNELS] + [("cosim._fmicall", "cosim/_fmicall.c")])
+def test_kernel_is_built_where_a_compiler_is(module, source):
     if pure_python():
         pytest.skip("switched off by HFV_COSIM_PURE_PYTHON")
     if sys.platform != "linux" or shutil.which("cc") is None:
