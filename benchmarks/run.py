@@ -11,7 +11,7 @@ nominal 100 s closed loop (indirect design, switching on, h_c = 87000 ft, V_c = 
 (a csv) the same run writing the CSV of the default columns (``hfv-cosim run``'s output, to a
      temporary file), as the performance issue defines (a);
 (a0) a minimal loop over the same FMUs loaded by fmpy, calling the C functions directly as the
-     master does (with the GIL held, no argtypes; preallocated ctypes buffers, one getReal/setReal
+     master does (from C through cosim._fmicall where it is built, else ctypes; with the GIL held, no argtypes; preallocated ctypes buffers, one getReal/setReal
      per FMU and link group and step, dependency order, three columns recorded; each FMU file parsed
      and unzipped once per process, as the master): what the FMI coupling alone costs, the master's
      own floor, so (a) - (a0) is the master's own share;
@@ -200,25 +200,62 @@ def run_plain(fmu_dir: Path, H: float, stop: float) -> dict:
             x.fmu.setupExperiment(startTime=0.0, stopTime=stop)
             x.fmu.enterInitializationMode()
         # the C functions themselves (fmpy's Python wrappers add ~1 us per call); status checked below
-        pg, gs, cs, gg, cg, ps = (p.raw["fmi2GetReal"], g.raw["fmi2SetReal"], c.raw["fmi2SetReal"],
-                                  g.raw["fmi2GetReal"], c.raw["fmi2GetReal"], p.raw["fmi2SetReal"])
-        pd, gd, cd = p.raw["fmi2DoStep"], g.raw["fmi2DoStep"], c.raw["fmi2DoStep"]
-        pc, gc_, cc = p.c, g.c, c.c
         pob, gib, cib, gob, cob, pib = p_out[2], g_in[2], c_in[2], g_out[2], c_out[2], p_in[2]
+        try:  # as the master: from C where cosim._fmicall is built, else through ctypes
+            from cosim.fmu import _FMICALL as fast
+        except ImportError:
+            fast = None
+        if fast is not None:
+            adr = ctypes.addressof
+            fn = {(k, n): ctypes.cast(x.raw[n], ctypes.c_void_p).value for k, x in f.items() for n in x.raw}
 
-        def exchange():
-            st = pg(pc, p_out[0], p_out[1], pob)
-            gib[:] = pob
-            st |= gs(gc_, g_in[0], g_in[1], gib)
-            cib[0] = pob[0]
-            st |= cs(cc, c_in[0], c_in[1], cib)
-            st |= gg(gc_, g_out[0], g_out[1], gob)
-            st |= cg(cc, c_out[0], c_out[1], cob)
-            pib[0] = gob[0]
-            pib[1] = cob[0]
-            st |= ps(pc, p_in[0], p_in[1], pib)
-            if st > 1:
-                raise RuntimeError("an FMI get/set call failed")
+            def args(k, n, bufs):
+                return fn[(k, n)], f[k].fmu.component, adr(bufs[0]), bufs[1].value, adr(bufs[2]), False
+            G, S, D = fast.get, fast.set, fast.step
+            a_pg, a_gs, a_cs = args("plant", "fmi2GetReal", p_out), args("gndsc", "fmi2SetReal", g_in), args("pid", "fmi2SetReal", c_in)
+            a_gg, a_cg, a_ps = args("gndsc", "fmi2GetReal", g_out), args("pid", "fmi2GetReal", c_out), args("plant", "fmi2SetReal", p_in)
+            steps = [(fn[(k, "fmi2DoStep")], f[k].fmu.component) for k in ("plant", "gndsc", "pid")]
+
+            def exchange():
+                st = G(*a_pg)
+                gib[:] = pob
+                st |= S(*a_gs)
+                cib[0] = pob[0]
+                st |= S(*a_cs)
+                st |= G(*a_gg)
+                st |= G(*a_cg)
+                pib[0] = gob[0]
+                pib[1] = cob[0]
+                st |= S(*a_ps)
+                if st > 1:
+                    raise RuntimeError("an FMI get/set call failed")
+
+            def step(n):
+                t = n * H
+                return D(*steps[0], t, H, False) | D(*steps[1], t, H, False) | D(*steps[2], t, H, False)
+        else:
+            pg, gs, cs, gg, cg, ps = (p.raw["fmi2GetReal"], g.raw["fmi2SetReal"], c.raw["fmi2SetReal"],
+                                      g.raw["fmi2GetReal"], c.raw["fmi2GetReal"], p.raw["fmi2SetReal"])
+            pd, gd, cd = p.raw["fmi2DoStep"], g.raw["fmi2DoStep"], c.raw["fmi2DoStep"]
+            pc, gc_, cc = p.c, g.c, c.c
+
+            def exchange():
+                st = pg(pc, p_out[0], p_out[1], pob)
+                gib[:] = pob
+                st |= gs(gc_, g_in[0], g_in[1], gib)
+                cib[0] = pob[0]
+                st |= cs(cc, c_in[0], c_in[1], cib)
+                st |= gg(gc_, g_out[0], g_out[1], gob)
+                st |= cg(cc, c_out[0], c_out[1], cob)
+                pib[0] = gob[0]
+                pib[1] = cob[0]
+                st |= ps(pc, p_in[0], p_in[1], pib)
+                if st > 1:
+                    raise RuntimeError("an FMI get/set call failed")
+
+            def step(n):
+                t = ctypes.c_double(n * H)
+                return pd(pc, t, ch, 1) | gd(gc_, t, ch, 1) | cd(cc, t, ch, 1)
 
         exchange()
         for x in f.values():
@@ -228,9 +265,8 @@ def run_plain(fmu_dir: Path, H: float, stop: float) -> dict:
             rec[n, 0], rec[n, 1], rec[n, 2] = pob[1], pob[0], gob[0]
             if n == N:
                 break
-            t = ctypes.c_double(n * H)
-            if pd(pc, t, ch, 1) | gd(gc_, t, ch, 1) | cd(cc, t, ch, 1):
-                raise RuntimeError(f"a doStep failed at t = {t.value} s")
+            if step(n):
+                raise RuntimeError(f"a doStep failed at t = {n * H} s")
     finally:
         for x in f.values():
             x.close()
