@@ -438,7 +438,18 @@ def profile(fmu_dir: Path, H: float, stop: float) -> dict:
         orig[3](self)
         _patch_fmu_classes(timers, done)
 
+    checked = cfmu.FmuSlave.bind_get_checked, cfmu.FmuSlave.bind_set_from
+
+    def bind_get_checked(self, idx, out):
+        f = checked[0](self, idx, out)
+        return None if f is None else timers.wrap("fmi", f)
+
+    def bind_set_from(self, idx, base, src):
+        f = checked[1](self, idx, base, src)
+        return None if f is None else timers.wrap("fmi", f)
+
     cfmu.FmuSlave.bind_get, cfmu.FmuSlave.bind_set = bind_get, bind_set
+    cfmu.FmuSlave.bind_get_checked, cfmu.FmuSlave.bind_set_from = bind_get_checked, bind_set_from
     cfmu.FmuSlave.do_step = timers.wrap("fmi", orig[2])
     cfmu.FmuSlave.instantiate = instantiate
     try:
@@ -451,6 +462,7 @@ def profile(fmu_dir: Path, H: float, stop: float) -> dict:
     finally:
         (cfmu.FmuSlave.bind_get, cfmu.FmuSlave.bind_set, cfmu.FmuSlave.do_step,
          cfmu.FmuSlave.instantiate) = orig
+        cfmu.FmuSlave.bind_get_checked, cfmu.FmuSlave.bind_set_from = checked
     # the cost of one timer, to read the figures with: an empty callable wrapped
     probe = _Timers()
     f = probe.wrap("x", lambda: None)

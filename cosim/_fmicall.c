@@ -4,7 +4,10 @@
  * where this module is not built.
  *
  * get(fn, component, vr, n, values, nogil) -> status     fmi2GetReal(component, vr, n, values)
+ * get_finite(...same...) -> status, or -1 where the call succeeded and a value read is not finite
  * set(fn, component, vr, n, values, nogil) -> status     fmi2SetReal(component, vr, n, values)
+ * set_from(fn, component, vr, n, values, base, src, nogil) -> status
+ *     values[i] = base[src[i]] for i < n (src: intp indices), then fmi2SetReal as set()
  * step(fn, component, t, h, nogil) -> status              fmi2DoStep(component, t, h, fmi2True)
  *
  * fn, component, vr and values are addresses (Python ints); nogil releases the GIL during the call
@@ -12,6 +15,7 @@
  */
 #define Py_LIMITED_API 0x030A0000
 #include <Python.h>
+#include <math.h>
 #include <stddef.h>
 
 typedef int (*values_fn)(void *c, const unsigned int *vr, size_t n, double *values);
@@ -30,9 +34,10 @@ static int addresses(PyObject *const *args, int k, void **out)
     return 0;
 }
 
-static PyObject *values_call(PyObject *const *args, Py_ssize_t nargs, const char *usage)
+/* mode 0: get or set; 1: get, then -1 for a value read that is not finite; 2: set from base[src] */
+static PyObject *values_call(PyObject *const *args, Py_ssize_t nargs, const char *usage, int mode)
 {
-    if (nargs != 6) {
+    if (nargs != (mode == 2 ? 8 : 6)) {
         PyErr_SetString(PyExc_TypeError, usage);
         return NULL;
     }
@@ -40,11 +45,16 @@ static PyObject *values_call(PyObject *const *args, Py_ssize_t nargs, const char
     if (addresses(args, 3, p)) return NULL;
     const size_t n = PyLong_AsSize_t(args[3]);
     void *values = PyLong_AsVoidPtr(args[4]);
-    const int nogil = PyObject_IsTrue(args[5]);
+    void *base = mode == 2 ? PyLong_AsVoidPtr(args[5]) : NULL, *src = mode == 2 ? PyLong_AsVoidPtr(args[6]) : NULL;
+    const int nogil = PyObject_IsTrue(args[mode == 2 ? 7 : 5]);
     if (PyErr_Occurred()) return NULL;
-    if (n > 0 && (p[2] == NULL || values == NULL)) {
-        PyErr_SetString(PyExc_ValueError, "vr and values: expected addresses, not 0");
+    if (n > 0 && (p[2] == NULL || values == NULL || (mode == 2 && (base == NULL || src == NULL)))) {
+        PyErr_SetString(PyExc_ValueError, "vr, values (and base, src): expected addresses, not 0");
         return NULL;
+    }
+    if (mode == 2) {
+        const Py_ssize_t *ix = (const Py_ssize_t *)src;
+        for (size_t i = 0; i < n; i++) ((double *)values)[i] = ((const double *)base)[ix[i]];
     }
     values_fn f = (values_fn)p[0];
     int status;
@@ -56,19 +66,36 @@ static PyObject *values_call(PyObject *const *args, Py_ssize_t nargs, const char
         status = f(p[1], (const unsigned int *)p[2], n, (double *)values);
     }
     if (PyErr_Occurred()) return NULL; /* an FMU running Python left an error set: not ours to hide */
+    if (mode == 1 && status <= 1) {
+        for (size_t i = 0; i < n; i++) {
+            if (!isfinite(((const double *)values)[i])) return PyLong_FromLong(-1);
+        }
+    }
     return PyLong_FromLong(status);
 }
 
 static PyObject *get(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     (void)self;
-    return values_call(args, nargs, "get(fn, component, vr, n, values, nogil)");
+    return values_call(args, nargs, "get(fn, component, vr, n, values, nogil)", 0);
+}
+
+static PyObject *get_finite(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    return values_call(args, nargs, "get_finite(fn, component, vr, n, values, nogil)", 1);
 }
 
 static PyObject *set(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     (void)self;
-    return values_call(args, nargs, "set(fn, component, vr, n, values, nogil)");
+    return values_call(args, nargs, "set(fn, component, vr, n, values, nogil)", 0);
+}
+
+static PyObject *set_from(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    return values_call(args, nargs, "set_from(fn, component, vr, n, values, base, src, nogil)", 2);
 }
 
 static PyObject *step(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
@@ -98,7 +125,9 @@ static PyObject *step(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 
 static PyMethodDef methods[] = {
     {"get", (PyCFunction)(void (*)(void))get, METH_FASTCALL, "fmi2GetReal"},
+    {"get_finite", (PyCFunction)(void (*)(void))get_finite, METH_FASTCALL, "fmi2GetReal, then a finite check"},
     {"set", (PyCFunction)(void (*)(void))set, METH_FASTCALL, "fmi2SetReal"},
+    {"set_from", (PyCFunction)(void (*)(void))set_from, METH_FASTCALL, "a gather, then fmi2SetReal"},
     {"step", (PyCFunction)(void (*)(void))step, METH_FASTCALL, "fmi2DoStep"},
     {NULL, NULL, 0, NULL},
 };

@@ -289,6 +289,13 @@ class Algorithm:
         lo, n = (idx[0], len(idx)) if idx else (0, 0)
         contiguous = idx == tuple(range(lo, lo + n))
         bind = getattr(slave, "bind_get", None)
+        checked = getattr(slave, "bind_get_checked", None)
+        bad = checked(idx, arr[lo:lo + n]) if checked is not None and contiguous else None
+        if bad is not None:  # read and checked in one call (an FMU adapter with its calls from C)
+            def get(t):
+                if bad():
+                    nonfinite(i, idx, t)
+            return get
         if bind is not None:
             # the check: the sum of the values read (inf or nan if one is, or on overflow), over a
             # memoryview of their memory (cheaper than a numpy reduction for a few values)
@@ -332,9 +339,13 @@ class Algorithm:
         """A callable ``f(t)`` setting the inputs of ``op`` from the values read."""
         slave = self.slaves[op.slave]
         bind = getattr(slave, "bind_set", None)
+        src = [self.offsets[s] + o for s, o in op.sources]
+        gather = getattr(slave, "bind_set_from", None)
+        write = gather(op.idx, self.flat, src) if gather is not None else None
+        if write is not None:  # gathered and set in one call (an FMU adapter with its calls from C)
+            return write
         if bind is not None:
             write, buf = bind(op.idx)
-            src = [self.offsets[s] + o for s, o in op.sources]
             # element copies through a memoryview and ctypes, cheaper than numpy's gather for a few
             # values (each a Python float in between: exact)
             flat = self._flat_view

@@ -221,6 +221,47 @@ class FmuSlave:
                 raise fail(what, st, self.time) from None
         return write, np.frombuffer(buf, dtype=np.float64)
 
+    def bind_get_checked(self, idx, out: np.ndarray):
+        """``bad()``: reads outputs ``idx`` into ``out`` (a contiguous float64 array the caller keeps
+        alive) by one fmi2GetReal made from C, and returns True when a value read is not finite (the
+        caller names it), else False. None where cosim._fmicall is not built (use :meth:`bind_get`)."""
+        if self._calls is None:
+            return None
+        n = len(idx)
+        assert out.dtype == np.float64 and out.flags.c_contiguous and len(out) == n
+        vr = (ctypes.c_uint * n)(*[self._out_vr[k] for k in idx])
+        call, fail, what = self._calls.get_finite, self._fail, self._NAMES["get"]
+        fast = (ctypes.cast(self._c_get, ctypes.c_void_p).value, self.component, ctypes.addressof(vr), n,
+                out.ctypes.data, self._nogil)
+
+        def bad(_keep=(vr, out)):
+            st = call(*fast)
+            if st > 1:
+                raise fail(what, st, self.time) from None
+            return st < 0
+        return bad
+
+    def bind_set_from(self, idx, base: np.ndarray, src: Sequence[int]):
+        """``write()``: sets inputs ``idx`` to ``base[src]`` (``base`` a contiguous float64 array the
+        caller keeps alive) by one fmi2SetReal made from C. None where cosim._fmicall is not built
+        (use :meth:`bind_set`)."""
+        if self._calls is None:
+            return None
+        n = len(idx)
+        assert base.dtype == np.float64 and base.flags.c_contiguous and all(0 <= k < len(base) for k in src)
+        vr = (ctypes.c_uint * n)(*[self._in_vr[k] for k in idx])
+        buf = (ctypes.c_double * n)()
+        where = np.array(src, dtype=np.intp)
+        call, fail, what = self._calls.set_from, self._fail, self._NAMES["set"]
+        fast = (ctypes.cast(self._c_set, ctypes.c_void_p).value, self.component, ctypes.addressof(vr), n,
+                ctypes.addressof(buf), base.ctypes.data, where.ctypes.data, self._nogil)
+
+        def write(t=None, _keep=(vr, buf, where, base)):
+            st = call(*fast)
+            if st > 1:
+                raise fail(what, st, self.time) from None
+        return write
+
     def _value_args(self, vr, n: int, buf) -> tuple:
         """The arguments of fmi2GetReal / fmi2SetReal for ``n`` values ``vr`` in ``buf``."""
         return self._c_comp, vr, ctypes.c_size_t(n), buf
