@@ -1,6 +1,6 @@
 """The optional C kernels (fmus/hfv_plant/_rk4.c: the plant's RK4; fmus/gndsc_controller/_arrays.c:
-the controller's array steps and indirect laws; cosim/_fmicall.c: the master's FMI calls of a
-step); everything else is in pyproject.toml.
+the controller's array steps and indirect laws; fmus/velocity_pid/_pid.c: the PID's step;
+cosim/_fmicall.c: the master's FMI calls of a step); everything else is in pyproject.toml.
 
 Each kernel repeats the Python code's floating-point operations in their order, so it must be built
 without fused multiply-add or other rewrites: -ffp-contract=off -fno-builtin (GCC, Clang). A build
@@ -25,6 +25,8 @@ setup(
                            optional=True, extra_compile_args=STRICT_FP),
                  Extension("fmus.gndsc_controller._arrays", ["fmus/gndsc_controller/_arrays.c"],
                            py_limited_api=True, optional=True, extra_compile_args=STRICT_FP),
+                 Extension("fmus.velocity_pid._pid", ["fmus/velocity_pid/_pid.c"], py_limited_api=True,
+                           optional=True, extra_compile_args=STRICT_FP),
                  Extension("cosim._fmicall", ["cosim/_fmicall.c"], py_limited_api=True, optional=True,
                            extra_compile_args=["-std=c99"])],
     cmdclass={"build_ext": StrictFpBuildExt},

@@ -198,7 +198,8 @@ print("ok" if callable(getattr(m, sys.argv[3], None)) else "no " + sys.argv[3] +
 #: the compiled kernels: (label, FMU, folder of the bundle, module, a function it has)
 KERNELS = (("plant kernel", "HfvPlant.fmu", "hfv_plant", "_rk4", "steps", "the plant's RK4"),
            ("controller kernel", "GndscController.fmu", "gndsc_controller", "_arrays", "gather",
-            "the controller's array steps"))
+            "the controller's array steps and indirect laws"),
+           ("PID kernel", "VelocityPid.fmu", "velocity_pid", "_pid", "step", "the PID's step"))
 
 
 def speedups(fmus: Sequence[Path], python: str, info: dict) -> List[str]:

@@ -4,9 +4,8 @@ import math
 
 import numpy as np
 
-from ..common.prefilter import step as prefilter_step
 from ..common.slave import CoSimSlave, POSITIVE, NONNEGATIVE
-from .pid import PidGains, PidState, advance, output
+from .pid import PidGains, PidState, advance_and_prefilter, output
 
 
 class VelocityPid(CoSimSlave):
@@ -78,7 +77,7 @@ class VelocityPid(CoSimSlave):
         return None
 
     def advance(self, t, h):
-        s = advance(self._gains(), PidState(self.I, self.x_f), self.e_V, h)
+        s, self.r = advance_and_prefilter(self._gains(), PidState(self.I, self.x_f), self.e_V, h,
+                                          self.r, self.V_cmd, self.wv1, self.wv2, self.zeta_v)
         self.I, self.x_f = s.I, s.x_f
-        self.r = prefilter_step(self.r, self.V_cmd, h, self.wv1, self.wv2, self.zeta_v)
         return None

@@ -10,6 +10,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Tuple
+
+import numpy as np
+
+from ..common import prefilter
+from ..common.kernels import load, numpy_blas
+
+KERNEL = load("_pid", __package__)  # advance_and_prefilter in C (optional: _pid.c)
 
 
 @dataclass
@@ -83,3 +91,29 @@ def advance(g: PidGains, s: PidState, e: float, h: float) -> PidState:
     I = s.I if saturated else s.I + e * h
     x_f = e + (s.x_f - e) * math.exp(-h / g.T_f)
     return PidState(I=I, x_f=x_f)
+
+
+#: (wn1, wn2, z, h) -> the prefilter's discretization as one array (Ad row by row, then Bd), for _pid.c
+_FLAT: dict = {}
+
+
+def advance_and_prefilter(g: PidGains, s: PidState, e: float, h: float, r: np.ndarray, r_c: float,
+                          wn1: float, wn2: float, z: float) -> Tuple[PidState, np.ndarray]:
+    """One step of the velocity loop: :func:`advance` and the command prefilter's step
+    (:func:`fmus.common.prefilter.step` of ``r`` towards ``r_c``), in C where ``_pid.c`` is built and
+    numpy's BLAS is found (the same operations, the same bits), else these two calls."""
+    blas = numpy_blas() if KERNEL is not None else None
+    if blas is not None:
+        key = (wn1, wn2, z, h)
+        flat = _FLAT.get(key)
+        if flat is None:
+            Ad, Bd = prefilter.held(wn1, wn2, z, h)
+            flat = np.array([*Ad.ravel().tolist(), *Bd])
+            if len(_FLAT) < 64:
+                _FLAT[key] = flat
+        out = np.empty(3)
+        res = KERNEL.step(out, r, flat, r_c, s.I, s.x_f, e, h,
+                          (g.Kp, g.Ki, g.Kd, g.T_f, g.limits, g.Phi_min, g.Phi_max), blas.dgemv)
+        if res is not None:
+            return PidState(*res), out
+    return advance(g, s, e, h), prefilter.step(r, r_c, h, wn1, wn2, z)

@@ -13,7 +13,8 @@ from fmus.common.kernels import pure_python
 
 
 KERNELS = [("fmus.hfv_plant._rk4", "fmus/hfv_plant/_rk4.c", "HfvPlant.fmu"),
-           ("fmus.gndsc_controller._arrays", "fmus/gndsc_controller/_arrays.c", "GndscController.fmu")]
+           ("fmus.gndsc_controller._arrays", "fmus/gndsc_controller/_arrays.c", "GndscController.fmu"),
+           ("fmus.velocity_pid._pid", "fmus/velocity_pid/_pid.c", "VelocityPid.fmu")]
 
 
 @pytest.mark.parametrize("module, source", [k[:2] for k in KERNELS] + [("cosim._fmicall", "cosim/_fmicall.c")])
