@@ -14,10 +14,9 @@ from typing import Dict, Optional
 
 import numpy as np
 
-from fmus.common import prefilter
 from fmus.gndsc_controller.gndsc import Gndsc, GndscParams, Measurement
 from fmus.hfv_plant.model import PlantParams, integrate
-from fmus.velocity_pid.pid import PidGains, PidState, advance as pid_advance, output as pid_output
+from fmus.velocity_pid.pid import PidGains, PidState, advance_and_prefilter, output as pid_output
 
 COLUMNS = ("time", "V", "h", "alpha", "gamma", "theta", "q", "delta_e", "Phi", "h_r", "V_r",
            "m1", "m3", "u1r", "u3r", "norm_w1", "norm_w3")
@@ -58,8 +57,7 @@ def simulate(H: float = 0.01, stop: float = 100.0, gndsc: Optional[GndscParams] 
         if n == N:
             break
         s = ctrl.advance(s, ev, y, H)
-        ps = pid_advance(pid, ps, e, H)
-        r = prefilter.step(r, V_cmd, H, *prefilter_v)
+        ps, r = advance_and_prefilter(pid, ps, e, H, r, V_cmd, *prefilter_v)  # as the PID FMU steps
         try:
             x = integrate(x, ev.delta_e, Phi, H, dt_max, coeffs)
         except (OverflowError, ValueError, ZeroDivisionError):
