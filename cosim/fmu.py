@@ -181,15 +181,9 @@ class FmuSlave:
             view = out
         c_get, args, fail, what = self._c_get, self._value_args(vr, n, buf), self._fail, self._NAMES["get"]
         if self._calls is not None:  # the same call from C
-            call, fast = self._calls.get, (ctypes.cast(c_get, ctypes.c_void_p).value, self.component,
-                                           ctypes.addressof(vr), n, ctypes.addressof(buf), self._nogil)
-
-            def read(_keep=(vr, buf)):
-                st = call(*fast)
-                if st > 1:
-                    raise fail(what, st, self.time) from None
-                return view
-            return read
+            return self._c_caller(self._calls.get, (ctypes.cast(c_get, ctypes.c_void_p).value, self.component,
+                                                    ctypes.addressof(vr), n, ctypes.addressof(buf), self._nogil),
+                                  what, (vr, buf), view)
 
         def read():
             st = c_get(*args)
@@ -206,14 +200,9 @@ class FmuSlave:
         buf = (ctypes.c_double * n)()
         c_set, args, fail, what = self._c_set, self._value_args(vr, n, buf), self._fail, self._NAMES["set"]
         if self._calls is not None:  # the same call from C
-            call, fast = self._calls.set, (ctypes.cast(c_set, ctypes.c_void_p).value, self.component,
-                                           ctypes.addressof(vr), n, ctypes.addressof(buf), self._nogil)
-
-            def write(_keep=(vr, buf)):
-                st = call(*fast)
-                if st > 1:
-                    raise fail(what, st, self.time) from None
-            return write, np.frombuffer(buf, dtype=np.float64)
+            return self._c_caller(self._calls.set, (ctypes.cast(c_set, ctypes.c_void_p).value, self.component,
+                                                    ctypes.addressof(vr), n, ctypes.addressof(buf), self._nogil),
+                                  what, (vr, buf)), np.frombuffer(buf, dtype=np.float64)
 
         def write():
             st = c_set(*args)
@@ -252,15 +241,23 @@ class FmuSlave:
         vr = (ctypes.c_uint * n)(*[self._in_vr[k] for k in idx])
         buf = (ctypes.c_double * n)()
         where = np.array(src, dtype=np.intp)
-        call, fail, what = self._calls.set_from, self._fail, self._NAMES["set"]
-        fast = (ctypes.cast(self._c_set, ctypes.c_void_p).value, self.component, ctypes.addressof(vr), n,
-                ctypes.addressof(buf), base.ctypes.data, where.ctypes.data, self._nogil)
+        return self._c_caller(self._calls.set_from, (ctypes.cast(self._c_set, ctypes.c_void_p).value, self.component,
+                                                     ctypes.addressof(vr), n, ctypes.addressof(buf), base.ctypes.data,
+                                                     where.ctypes.data, self._nogil),
+                              self._NAMES["set"], (vr, buf, where, base))
 
-        def write(t=None, _keep=(vr, buf, where, base)):
-            st = call(*fast)
+    def _c_caller(self, call, args: tuple, what: str, keep: tuple, result=None):
+        """``f(t=None)``: ``call(*args)`` (a function of cosim._fmicall), an error naming ``what`` where
+        it returns a status worse than fmi2Warning, else ``result``. ``keep``: the buffers whose
+        addresses ``args`` holds (alive as long as ``f``)."""
+        fail = self._fail
+
+        def f(t=None, _keep=keep):
+            st = call(*args)
             if st > 1:
                 raise fail(what, st, self.time) from None
-        return write
+            return result
+        return f
 
     def _value_args(self, vr, n: int, buf) -> tuple:
         """The arguments of fmi2GetReal / fmi2SetReal for ``n`` values ``vr`` in ``buf``."""
