@@ -195,6 +195,14 @@ spec.loader.exec_module(m)
 print("ok" if callable(getattr(m, sys.argv[3], None)) else "no " + sys.argv[3] + "()")
 """
 
+_FIND_BLAS = r"""
+import importlib.util, sys
+spec = importlib.util.spec_from_file_location("hfv_cosim_kernels_probe", sys.argv[1])
+m = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(m)
+print("older" if not hasattr(m, "numpy_blas") else "found" if m.numpy_blas() is not None else "none")
+"""
+
 #: the compiled kernels: (label, FMU, folder of the bundle, module, a function it has)
 KERNELS = (("plant kernel", "HfvPlant.fmu", "hfv_plant", "_rk4", "steps", "the plant's RK4"),
            ("controller kernel", "GndscController.fmu", "gndsc_controller", "_arrays", "gather",
@@ -202,7 +210,7 @@ KERNELS = (("plant kernel", "HfvPlant.fmu", "hfv_plant", "_rk4", "steps", "the p
            ("PID kernel", "VelocityPid.fmu", "velocity_pid", "_pid", "step", "the PID's step"))
 
 
-def speedups(fmus: Sequence[Path], python: str, info: dict) -> List[str]:
+def speedups(fmus: Sequence[Path], python: str, info: dict, env: Optional[Dict[str, str]] = None) -> List[str]:
     """Lines on what makes the FMUs faster in ``python`` (never a problem: without them the FMUs
     compute the same, more slowly): the bytecode they carry for its version, and whether each
     compiled kernel loads in it."""
@@ -251,7 +259,43 @@ def speedups(fmus: Sequence[Path], python: str, info: dict) -> List[str]:
             why = (p.stderr.strip().splitlines() or [p.stdout.strip() or "?"])[-1]
             out.append(f"{label}: {Path(member).name} does not load in Python {vtext} ({why}): {what} "
                        "in Python (the same results, slower)")
+    blas = _numpy_blas_line(fmus, python, vtext, env)
+    if blas:
+        out.append(blas)
     return out
+
+
+def _numpy_blas_line(fmus: Sequence[Path], python: str, vtext: str,
+                     env: Optional[Dict[str, str]] = None) -> Optional[str]:
+    """Whether ``python``'s numpy (with ``env`` added to the environment: the doctor's proposal) has
+    the BLAS the controller's indirect laws and the PID's step call from C (the bundle's
+    ``common/kernels.py``, ``numpy_blas``); None without those FMUs or with FMUs older than that."""
+    for fmu in fmus:
+        if fmu.name not in ("GndscController.fmu", "VelocityPid.fmu"):
+            continue
+        try:
+            with zipfile.ZipFile(fmu) as z:
+                member = next((n for n in z.namelist() if n.startswith("resources/") and n.endswith("/common/kernels.py")), None)
+                source = z.read(member) if member else None
+        except (OSError, zipfile.BadZipFile):
+            continue
+        if source is None:
+            continue
+        what = "the controller's indirect laws and the PID's step"
+        with tempfile.TemporaryDirectory(prefix="hfv-doctor-blas-") as tmp:
+            probe = Path(tmp) / "kernels.py"
+            probe.write_bytes(source)
+            p = subprocess.run([python, "-c", _FIND_BLAS, str(probe)], capture_output=True, text=True,
+                               cwd=tempfile.gettempdir(), env={**os.environ, **(env or {})})
+        if p.returncode == 0 and p.stdout.strip() == "older":
+            return None  # FMUs older than the C laws (their kernel lines say so)
+        if p.returncode == 0 and p.stdout.strip() == "found":
+            return f"numpy BLAS: numpy's own OpenBLAS found in Python {vtext}: {what} compiled (with their kernels)"
+        why = "its dot is another BLAS" if p.returncode == 0 else \
+            (p.stderr.strip().splitlines() or ["?"])[-1]
+        return (f"numpy BLAS: not found for Python {vtext} ({why}): {what} in Python "
+                "(the same results, slower)")
+    return None
 
 
 def run_check(host: Path, fmu: Path, env: Dict[str, str], timeout: float = 300.0) -> Optional[str]:
@@ -358,7 +402,7 @@ def diagnose(fmu_dir: Path | str, python: Optional[str] = None) -> Report:
                       f"{base[m].get('error')}; install it with '{python} -m pip install {m}'")
     if extra:
         r.env["PYTHONPATH"] = os.pathsep.join(extra)
-    for line in speedups(fmus, python, info):
+    for line in speedups(fmus, python, info, r.env):
         r.say(line)
 
     # a real load-step-free of each FMU in a C host, in the proposed environment

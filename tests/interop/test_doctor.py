@@ -147,6 +147,9 @@ def test_speedups_are_reported_as_lines_not_problems(fmu_dir, tmp_path):
     if model.KERNEL is not None and rbf.ARRAYS is not None:
         assert lines[1].startswith("plant kernel: _rk4") and lines[1].endswith(" compiled"), lines
         assert lines[2].startswith("controller kernel: _arrays") and lines[2].endswith(" compiled"), lines
+        from fmus.common.kernels import numpy_blas
+        if numpy_blas() is not None:  # the same answer from the doctor's probe of the FMU's copy
+            assert lines[-1].startswith("numpy BLAS: numpy's own OpenBLAS found in Python "), lines
         # a kernel this Python cannot load, and FMUs without bytecode
         broken = rewrite_fmu(fmu_dir / "HfvPlant.fmu", tmp_path / "HfvPlant.fmu",
                           lambda n, d: b"not an ELF file" if "/_rk4" in n and n.endswith(".so") else
