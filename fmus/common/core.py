@@ -236,7 +236,7 @@ class SlaveCore:
         self._cache_key = -1
         self._good: Optional[tuple] = None  # the outputs after the last evaluation, all finite
         cls = type(self)
-        # the state a step changes: the hidden state alone, unless a subclass saves more (see _step_snapshot)
+        # the state a step changes: the hidden state alone, unless a subclass saves more (see _step)
         self._own_state = (cls._get_fmu_state is not SlaveCore._get_fmu_state
                            or cls._set_fmu_state is not SlaveCore._set_fmu_state)
         self._quiet = quiet_runner()  # call a function with numpy's warnings off (module docstring)
@@ -369,8 +369,12 @@ class SlaveCore:
         plain, cls = self._plain, type(self)
         ok = key and all(vr in plain and not hasattr(cls, plain[vr]) for vr in key)
         names = tuple(plain[vr] for vr in key) if ok else ()
-        ok = ok and len(set(names)) == len(names) and all(n.isidentifier() and not keyword.iskeyword(n) for n in names)
-        put = attr_setter(names) if ok else False
+        put = False
+        if ok and len(set(names)) == len(names):
+            try:
+                put = attr_setter(names)
+            except ValueError:  # a name that is not an identifier: the loop
+                pass
         if len(self._real_setters) < 256:
             self._real_setters[key] = put
         return put
@@ -482,7 +486,10 @@ class SlaveCore:
             self._refresh()
         if self._eval_problem:
             return self._refuse(self._eval_problem)
-        # _step_snapshot, inlined
+        # What a step changes: the hidden state and the flags (a subclass with an FMU state of its own:
+        # that state). advance changes nothing else (inputs and parameters are held; outputs are
+        # evaluated from them and the states) and replaces a hidden array rather than writing into
+        # it, so references are kept, not copies. A refused step restores them (_step_restore).
         saved = (self._get_fmu_state() if self._own_state
                  else (self._hidden_get(self), self._dirty, self._stepped))
         err = self.advance(current_time, step_size)
@@ -536,17 +543,9 @@ class SlaveCore:
                 return f"output {name} became {value}"
         return None
 
-    # ---- snapshot around a step ----------------------------------------------------------------
-    def _step_snapshot(self):
-        """What a step changes: the hidden state and the flags. :meth:`advance` changes nothing else
-        (inputs and parameters are held; outputs are evaluated from them and the states) and
-        replaces a hidden array rather than writing into it, so references are kept, not copies.
-        A refused step restores them with :meth:`_step_restore`."""
-        if self._own_state:
-            return self._get_fmu_state()  # a subclass saves more: use its own state
-        return self._hidden_get(self), self._dirty, self._stepped
-
+    # ---- restore after a refused step ----------------------------------------------------------
     def _step_restore(self, saved):
+        """Undo a step from what :meth:`_step` saved before it."""
         if isinstance(saved, dict):
             self._set_fmu_state(saved)
             return
