@@ -137,6 +137,19 @@ def held(wn1: float, wn2: float, z: float, h: float) -> tuple:
     return hold
 
 
+def held_flat(wn1: float, wn2: float, z: float, h: float) -> np.ndarray:
+    """:func:`held` as one float64 array of 12 entries, ``Ad`` row by row then ``Bd``: what the C
+    kernels take for :func:`held_step` (cached as :func:`held`)."""
+    key = (wn1, wn2, z, h)
+    flat = _FLAT.get(key)
+    if flat is None:
+        Ad, Bd = held(wn1, wn2, z, h)
+        flat = np.array([*Ad.ravel().tolist(), *Bd])
+        if len(_FLAT) < 64:
+            _FLAT[key] = flat
+    return flat
+
+
 def held_step(hold: tuple, state: np.ndarray, command: float) -> Tuple[float, float, float]:
     """:func:`step` as three floats, with the discretization ``hold`` of :func:`held` (a caller
     that keeps it and writes the state into an array of its own)."""
@@ -150,3 +163,4 @@ def held_step(hold: tuple, state: np.ndarray, command: float) -> Tuple[float, fl
 #: (wn1, wn2, z, h) as given -> discrete(...): one dict look-up per step instead of four float
 #: conversions and the cache of :func:`discrete`
 _HOLD: dict = {}
+_FLAT: dict = {}  # the same, for held_flat

@@ -295,7 +295,8 @@ class Gndsc:
                                                         (p.x3_lo, p.x3_hi), (p.xdot1d_lo, p.xdot1d_hi),
                                                         (p.xdot3d_lo, p.xdot3d_hi))),
         )
-        self._hold = {}  # h -> (prefilter.held(...), exp(-h/alpha2), exp(-h/alpha3), h as a 0-d array)
+        self._hold = {}  # h -> (prefilter.held(...), exp(-h/alpha2), exp(-h/alpha3), h as a 0-d array, the
+        # same as one array for _arrays.c: held_flat, then the two exponentials)
 
     def _stacked(self):
         """What :meth:`evaluate` needs to treat both networks as one array: theta = [theta1, theta3]
@@ -326,8 +327,8 @@ class Gndsc:
         if (p.design == INDIRECT and ARRAYS is not None and hasattr(ARRAYS, "indirect_law")
                 and self.B is self._default_B and not self._rbf._scaled and numpy_blas() is not None):
             r1, r2 = p.r_i1, p.r_i2
-            law = dict(zip(LAW_CONSTANTS[:23], self._cv[:23]))
-            (law["w1s"], law["w1d"]), (law["w2s"], law["w2d"]), (law["w3s"], law["w3d"]) = self._cv[23][:3]
+            law = dict(self._c)  # evaluate's constants (_constants), then the laws' parameters
+            (law["w1s"], law["w1d"]), (law["w2s"], law["w2d"]), (law["w3s"], law["w3d"]) = law["win"][:3]
             law.update(k1=p.ind_k1, k2=p.ind_k2, k3=p.ind_k3, w1=p.w1, w3=p.w3, gamma_g=p.ind_gamma_g,
                        delta_g=p.ind_delta_g, alpha2=p.alpha2, alpha3=p.alpha3, switching=float(bool(p.switching)),
                        r1=r1, r2=r2, r1s=r1 * r1, r2s=r2 * r2, spread=p.spread, b=p.b_order)
@@ -683,7 +684,8 @@ class Gndsc:
             # Python scalar on every call (~0.5 us)
             zoh = prefilter.held(p.wn1, p.wn2, p.zeta, h)
             e2, e3 = math.exp(-h / p.alpha2), math.exp(-h / p.alpha3)
-            hold = (zoh, e2, e3, np.array(h), np.array([*zoh[0].ravel().tolist(), *zoh[1], e2, e3]))
+            flat = np.array([*prefilter.held_flat(p.wn1, p.wn2, p.zeta, h).tolist(), e2, e3])  # for _arrays.c
+            hold = (zoh, e2, e3, np.array(h), flat)
             if len(self._hold) < 64:
                 self._hold[h] = hold
         zoh, e2, e3, h_arr, flat = hold

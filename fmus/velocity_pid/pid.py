@@ -93,9 +93,6 @@ def advance(g: PidGains, s: PidState, e: float, h: float) -> PidState:
     return PidState(I=I, x_f=x_f)
 
 
-#: (wn1, wn2, z, h) -> the prefilter's discretization as one array (Ad row by row, then Bd), for _pid.c
-_FLAT: dict = {}
-
 
 def advance_and_prefilter(g: PidGains, s: PidState, e: float, h: float, r: np.ndarray, r_c: float,
                           wn1: float, wn2: float, z: float) -> Tuple[PidState, np.ndarray]:
@@ -104,15 +101,8 @@ def advance_and_prefilter(g: PidGains, s: PidState, e: float, h: float, r: np.nd
     numpy's BLAS is found (the same operations, the same bits), else these two calls."""
     blas = numpy_blas() if KERNEL is not None else None
     if blas is not None:
-        key = (wn1, wn2, z, h)
-        flat = _FLAT.get(key)
-        if flat is None:
-            Ad, Bd = prefilter.held(wn1, wn2, z, h)
-            flat = np.array([*Ad.ravel().tolist(), *Bd])
-            if len(_FLAT) < 64:
-                _FLAT[key] = flat
         out = np.empty(3)
-        res = KERNEL.step(out, r, flat, r_c, s.I, s.x_f, e, h,
+        res = KERNEL.step(out, r, prefilter.held_flat(wn1, wn2, z, h), r_c, s.I, s.x_f, e, h,
                           (g.Kp, g.Ki, g.Kd, g.T_f, g.limits, g.Phi_min, g.Phi_max), blas.dgemv)
         if res is not None:
             return PidState(*res), out
