@@ -57,6 +57,7 @@ import sys
 import tempfile
 import time
 import tracemalloc
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -205,57 +206,46 @@ def run_plain(fmu_dir: Path, H: float, stop: float) -> dict:
             from cosim.fmu import _FMICALL as fast
         except ImportError:
             fast = None
+        # the six get/set calls of an exchange as argument-free callables (functools.partial: no
+        # Python frame of their own), from C where cosim._fmicall is built, else through ctypes
+        order = (("plant", "fmi2GetReal", p_out), ("gndsc", "fmi2SetReal", g_in), ("pid", "fmi2SetReal", c_in),
+                 ("gndsc", "fmi2GetReal", g_out), ("pid", "fmi2GetReal", c_out), ("plant", "fmi2SetReal", p_in))
         if fast is not None:
             adr = ctypes.addressof
-            fn = {(k, n): ctypes.cast(x.raw[n], ctypes.c_void_p).value for k, x in f.items() for n in x.raw}
 
-            def args(k, n, bufs):
-                return fn[(k, n)], f[k].fmu.component, adr(bufs[0]), bufs[1].value, adr(bufs[2]), False
-            G, S, D = fast.get, fast.set, fast.step
-            a_pg, a_gs, a_cs = args("plant", "fmi2GetReal", p_out), args("gndsc", "fmi2SetReal", g_in), args("pid", "fmi2SetReal", c_in)
-            a_gg, a_cg, a_ps = args("gndsc", "fmi2GetReal", g_out), args("pid", "fmi2GetReal", c_out), args("plant", "fmi2SetReal", p_in)
-            steps = [(fn[(k, "fmi2DoStep")], f[k].fmu.component) for k in ("plant", "gndsc", "pid")]
-
-            def exchange():
-                st = G(*a_pg)
-                gib[:] = pob
-                st |= S(*a_gs)
-                cib[0] = pob[0]
-                st |= S(*a_cs)
-                st |= G(*a_gg)
-                st |= G(*a_cg)
-                pib[0] = gob[0]
-                pib[1] = cob[0]
-                st |= S(*a_ps)
-                if st > 1:
-                    raise RuntimeError("an FMI get/set call failed")
+            def address(k, n):
+                return ctypes.cast(f[k].raw[n], ctypes.c_void_p).value
+            pg, gs, cs, gg, cg, ps = (partial(fast.get if n == "fmi2GetReal" else fast.set, address(k, n),
+                                              f[k].fmu.component, adr(b[0]), b[1].value, adr(b[2]), False)
+                                      for k, n, b in order)
+            D = fast.step
+            steps = [(address(k, "fmi2DoStep"), f[k].fmu.component) for k in ("plant", "gndsc", "pid")]
 
             def step(n):
                 t = n * H
                 return D(*steps[0], t, H, False) | D(*steps[1], t, H, False) | D(*steps[2], t, H, False)
         else:
-            pg, gs, cs, gg, cg, ps = (p.raw["fmi2GetReal"], g.raw["fmi2SetReal"], c.raw["fmi2SetReal"],
-                                      g.raw["fmi2GetReal"], c.raw["fmi2GetReal"], p.raw["fmi2SetReal"])
+            pg, gs, cs, gg, cg, ps = (partial(f[k].raw[n], f[k].c, *b) for k, n, b in order)
             pd, gd, cd = p.raw["fmi2DoStep"], g.raw["fmi2DoStep"], c.raw["fmi2DoStep"]
             pc, gc_, cc = p.c, g.c, c.c
-
-            def exchange():
-                st = pg(pc, p_out[0], p_out[1], pob)
-                gib[:] = pob
-                st |= gs(gc_, g_in[0], g_in[1], gib)
-                cib[0] = pob[0]
-                st |= cs(cc, c_in[0], c_in[1], cib)
-                st |= gg(gc_, g_out[0], g_out[1], gob)
-                st |= cg(cc, c_out[0], c_out[1], cob)
-                pib[0] = gob[0]
-                pib[1] = cob[0]
-                st |= ps(pc, p_in[0], p_in[1], pib)
-                if st > 1:
-                    raise RuntimeError("an FMI get/set call failed")
 
             def step(n):
                 t = ctypes.c_double(n * H)
                 return pd(pc, t, ch, 1) | gd(gc_, t, ch, 1) | cd(cc, t, ch, 1)
+
+        def exchange():
+            st = pg()
+            gib[:] = pob
+            st |= gs()
+            cib[0] = pob[0]
+            st |= cs()
+            st |= gg()
+            st |= cg()
+            pib[0] = gob[0]
+            pib[1] = cob[0]
+            st |= ps()
+            if st > 1:
+                raise RuntimeError("an FMI get/set call failed")
 
         exchange()
         for x in f.values():
