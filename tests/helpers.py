@@ -122,3 +122,10 @@ def rewrite_fmu(src, dest, change):
             if data is not None:
                 zout.writestr(item, data)
     return dest
+
+
+def value_bits(values) -> bytes:
+    """The bytes of ``values`` as float64, every nan the same nan: bit for bit, but a nan is a nan
+    whatever its sign bit (numpy's and C's operations on a nan may set it differently)."""
+    v = np.asarray(values, dtype=float)
+    return np.where(np.isnan(v), np.nan, v).tobytes()

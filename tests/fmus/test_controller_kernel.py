@@ -5,6 +5,8 @@ import math
 import numpy as np
 import pytest
 
+from helpers import value_bits
+
 from fmus.common.kernels import numpy_blas
 from fmus.gndsc_controller import gndsc as G
 from fmus.gndsc_controller import rbf
@@ -125,18 +127,13 @@ _FIELDS = ("delta_e", "h_r", "e_h", "gamma_d", "gammadot_d", "x1t", "x2c", "x2t"
 
 
 def _outcome(c, s, y):
-    """Every field of the evaluation (dw too), or the exception's type: what the laws give. A nan is
-    a nan whatever its sign bit (numpy's and C's operations on a nan may set it differently)."""
+    """Every field of the evaluation (dw too, see value_bits), or the exception's type: what the laws give."""
     try:
         with np.errstate(all="ignore"):
             ev = c.evaluate(s, y)
     except (ArithmeticError, ValueError) as e:
         return type(e)
-    out = []
-    for f in _FIELDS:
-        v = np.asarray(getattr(ev, f), dtype=float)
-        out.append(np.where(np.isnan(v), math.nan, v).tobytes())
-    return out
+    return [value_bits(getattr(ev, f)) for f in _FIELDS]
 
 
 def _law_cases(c, rng, n):

@@ -5,6 +5,8 @@ import math
 import numpy as np
 import pytest
 
+from helpers import value_bits
+
 from fmus.common.kernels import numpy_blas
 from fmus.velocity_pid import pid
 from fmus.velocity_pid.pid import PidGains, PidState, advance_and_prefilter
@@ -30,8 +32,7 @@ def _cases(rng, n):
 
 def _bits(res):
     s, r = res
-    v = np.array([s.I, s.x_f, *r])
-    return np.where(np.isnan(v), math.nan, v).tobytes()  # a nan is a nan whatever its sign bit
+    return value_bits([s.I, s.x_f, *r])
 
 
 @needs_kernel
