@@ -385,7 +385,7 @@ _FMU_PARTS = {
     "HfvPlant": ("hfv_plant.HfvPlant", [("hfv_plant.HfvPlant", None, ("integrate", "state_forces", "input_forces"))]),
     "GndscController": ("gndsc_controller.GndscController",
                         [("gndsc_controller.gndsc", "Gndsc", ("evaluate", "advance", "norms"))]),
-    "VelocityPid": ("velocity_pid.VelocityPid", [("velocity_pid.VelocityPid", None, ("advance", "output", "prefilter_step"))]),
+    "VelocityPid": ("velocity_pid.VelocityPid", [("velocity_pid.VelocityPid", None, ("advance_and_prefilter", "output"))]),
 }
 _CALLBACKS = ("get_real", "set_real", "do_step")
 
