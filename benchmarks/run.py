@@ -11,8 +11,10 @@ nominal 100 s closed loop (indirect design, switching on, h_c = 87000 ft, V_c = 
 (a csv) the same run writing the CSV of the default columns (``hfv-cosim run``'s output, to a
      temporary file), as the performance issue defines (a);
 (a0) a minimal loop over the same FMUs loaded by fmpy, calling the C functions directly as the
-     master does (from C through cosim._fmicall where it is built, else ctypes; with the GIL held, no argtypes; preallocated ctypes buffers, one getReal/setReal
-     per FMU and link group and step, dependency order, three columns recorded; each FMU file parsed
+     master does (where cosim._fmicall is built, a base step's three doSteps and six gets/sets as one
+     program of calls made from C, else through ctypes; with the GIL held, no argtypes; preallocated
+     buffers, one getReal/setReal per FMU and link group and step, dependency order, three columns
+     recorded; each FMU file parsed
      and unzipped once per process, as the master): what the FMI coupling alone costs, the master's
      own floor, so (a) - (a0) is the master's own share;
 (b)  the same maths called directly in process, without FMI (``cosim.studies.inprocess.simulate``): the
@@ -206,32 +208,19 @@ def run_plain(fmu_dir: Path, H: float, stop: float) -> dict:
             from cosim.fmu import _FMICALL as fast
         except ImportError:
             fast = None
+        if fast is not None:
+            return _plain_program(fast, f, p_out, g_in, c_in, g_out, c_out, p_in, N, H, rec)
         # the six get/set calls of an exchange as argument-free callables (functools.partial: no
-        # Python frame of their own), from C where cosim._fmicall is built, else through ctypes
+        # Python frame of their own) through ctypes
         order = (("plant", "fmi2GetReal", p_out), ("gndsc", "fmi2SetReal", g_in), ("pid", "fmi2SetReal", c_in),
                  ("gndsc", "fmi2GetReal", g_out), ("pid", "fmi2GetReal", c_out), ("plant", "fmi2SetReal", p_in))
-        if fast is not None:
-            adr = ctypes.addressof
+        pg, gs, cs, gg, cg, ps = (partial(f[k].raw[n], f[k].c, *b) for k, n, b in order)
+        pd, gd, cd = p.raw["fmi2DoStep"], g.raw["fmi2DoStep"], c.raw["fmi2DoStep"]
+        pc, gc_, cc = p.c, g.c, c.c
 
-            def address(k, n):
-                return ctypes.cast(f[k].raw[n], ctypes.c_void_p).value
-            pg, gs, cs, gg, cg, ps = (partial(fast.get if n == "fmi2GetReal" else fast.set, address(k, n),
-                                              f[k].fmu.component, adr(b[0]), b[1].value, adr(b[2]), False)
-                                      for k, n, b in order)
-            D = fast.step
-            steps = [(address(k, "fmi2DoStep"), f[k].fmu.component) for k in ("plant", "gndsc", "pid")]
-
-            def step(n):
-                t = n * H
-                return D(*steps[0], t, H, False) | D(*steps[1], t, H, False) | D(*steps[2], t, H, False)
-        else:
-            pg, gs, cs, gg, cg, ps = (partial(f[k].raw[n], f[k].c, *b) for k, n, b in order)
-            pd, gd, cd = p.raw["fmi2DoStep"], g.raw["fmi2DoStep"], c.raw["fmi2DoStep"]
-            pc, gc_, cc = p.c, g.c, c.c
-
-            def step(n):
-                t = ctypes.c_double(n * H)
-                return pd(pc, t, ch, 1) | gd(gc_, t, ch, 1) | cd(cc, t, ch, 1)
+        def step(n):
+            t = ctypes.c_double(n * H)
+            return pd(pc, t, ch, 1) | gd(gc_, t, ch, 1) | cd(cc, t, ch, 1)
 
         def exchange():
             st = pg()
@@ -260,6 +249,46 @@ def run_plain(fmu_dir: Path, H: float, stop: float) -> dict:
     finally:
         for x in f.values():
             x.close()
+    return {"time": np.arange(N + 1) * H, "h": rec[:, 0], "V": rec[:, 1], "delta_e": rec[:, 2]}
+
+
+def _plain_program(fast, f, p_out, g_in, c_in, g_out, c_out, p_in, N, H, rec):
+    """(a0) from C as the master makes its calls (cosim/_fmicall.c): a base step (the three doSteps,
+    then the exchange) as one program; the outputs read into one flat array the sets gather from."""
+    n_p = len(PLANT_OUT)
+    flat = np.zeros(n_p + 2)  # plant V, h, gamma, theta, q; gndsc delta_e; pid Phi
+    ins = {k: (ctypes.c_double * len(b[2]))() for k, b in (("gndsc", g_in), ("pid", c_in), ("plant", p_in))}
+    idx = {"gndsc": np.arange(n_p, dtype=np.intp), "pid": np.array([0], dtype=np.intp),
+           "plant": np.array([n_p, n_p + 1], dtype=np.intp)}
+    adr = ctypes.addressof
+
+    def fn(k, n):
+        return ctypes.cast(f[k].raw[n], ctypes.c_void_p).value
+
+    def get(k, b, at):
+        return (1, fn(k, "fmi2GetReal"), f[k].fmu.component, adr(b[0]), b[1].value, flat.ctypes.data + 8 * at, 0, 0, 0)
+
+    def put(k, b):
+        return (3, fn(k, "fmi2SetReal"), f[k].fmu.component, adr(b[0]), b[1].value, adr(ins[k]), flat.ctypes.data,
+                idx[k].ctypes.data, 0)
+
+    exchange = (get("plant", p_out, 0), put("gndsc", g_in), put("pid", c_in), get("gndsc", g_out, n_p),
+                get("pid", c_out, n_p + 1), put("plant", p_in))
+    steps = tuple((0, fn(k, "fmi2DoStep"), f[k].fmu.component, 0, 0, 0, 0, 0, 0) for k in ("plant", "gndsc", "pid"))
+    first, base_step = fast.program(exchange), fast.program(steps + exchange)
+    run = fast.run
+    if run(first, 0.0, H) is not None:
+        raise RuntimeError("an FMI get/set call failed")
+    for x in f.values():
+        x.fmu.exitInitializationMode()
+    if run(first, 0.0, H) is not None:
+        raise RuntimeError("an FMI get/set call failed")
+    for n in range(N + 1):
+        rec[n, 0], rec[n, 1], rec[n, 2] = flat[1], flat[0], flat[n_p]
+        if n == N:
+            break
+        if run(base_step, n * H, H) is not None:
+            raise RuntimeError(f"a call of the step from t = {n * H} s failed")
     return {"time": np.arange(N + 1) * H, "h": rec[:, 0], "V": rec[:, 1], "delta_e": rec[:, 2]}
 
 
@@ -376,6 +405,7 @@ class _Timers:
             finally:
                 t[key] += clock() - t0
                 n[key] += 1
+        timed.__dict__.update(getattr(fn, "__dict__", {}))  # a binding's op for a program (cosim.fmu)
         return timed
 
 
@@ -428,7 +458,8 @@ def profile(fmu_dir: Path, H: float, stop: float) -> dict:
         orig[3](self)
         _patch_fmu_classes(timers, done)
 
-    checked = cfmu.FmuSlave.bind_get_checked, cfmu.FmuSlave.bind_set_from
+    checked = (cfmu.FmuSlave.bind_get_checked, cfmu.FmuSlave.bind_set_from, cfmu.FmuSlave.bind_get_into,
+               cfmu.FmuSlave.__dict__["program"])
 
     def bind_get_checked(self, idx, out):
         f = checked[0](self, idx, out)
@@ -438,8 +469,17 @@ def profile(fmu_dir: Path, H: float, stop: float) -> dict:
         f = checked[1](self, idx, base, src)
         return None if f is None else timers.wrap("fmi", f)
 
+    def bind_get_into(self, idx, base, dst):
+        f = checked[2](self, idx, base, dst)
+        return None if f is None else timers.wrap("fmi", f)
+
+    def program(ops):  # a whole base step's calls made from C: FMI calls all
+        run = checked[3].__func__(ops)
+        return None if run is None else timers.wrap("fmi", run)
+
     cfmu.FmuSlave.bind_get, cfmu.FmuSlave.bind_set = bind_get, bind_set
     cfmu.FmuSlave.bind_get_checked, cfmu.FmuSlave.bind_set_from = bind_get_checked, bind_set_from
+    cfmu.FmuSlave.bind_get_into, cfmu.FmuSlave.program = bind_get_into, staticmethod(program)
     cfmu.FmuSlave.do_step = timers.wrap("fmi", orig[2])
     cfmu.FmuSlave.instantiate = instantiate
     try:
@@ -452,7 +492,8 @@ def profile(fmu_dir: Path, H: float, stop: float) -> dict:
     finally:
         (cfmu.FmuSlave.bind_get, cfmu.FmuSlave.bind_set, cfmu.FmuSlave.do_step,
          cfmu.FmuSlave.instantiate) = orig
-        cfmu.FmuSlave.bind_get_checked, cfmu.FmuSlave.bind_set_from = checked
+        (cfmu.FmuSlave.bind_get_checked, cfmu.FmuSlave.bind_set_from, cfmu.FmuSlave.bind_get_into,
+         cfmu.FmuSlave.program) = checked
     # the cost of one timer, to read the figures with: an empty callable wrapped
     probe = _Timers()
     f = probe.wrap("x", lambda: None)

@@ -185,6 +185,7 @@ class Algorithm:
         self._uniform = all(d == 1 for d in self.dec)
         self._do_steps: Optional[tuple] = None  # every slave's do_step, bound when first stepped
         self._uniform_exchange = None  # the compiled exchange of every slave (see step_exchange) or False
+        self._program = None  # the uniform base step as one program of calls from C, or False
         self.calls = {"get": 0, "set": 0, "step": 0}
         if self.scheme is Scheme.DEPENDENCY:
             self.plan(tuple(True for _ in self.slaves))  # refuse an algebraic loop before running
@@ -290,11 +291,22 @@ class Algorithm:
         contiguous = idx == tuple(range(lo, lo + n))
         bind = getattr(slave, "bind_get", None)
         checked = getattr(slave, "bind_get_checked", None)
-        bad = checked(idx, arr[lo:lo + n]) if checked is not None and contiguous else None
-        if bad is not None:  # read and checked in one call (an FMU adapter with its calls from C)
+        into = getattr(slave, "bind_get_into", None)
+        bad = None
+        if checked is not None and contiguous:
+            bad = checked(idx, arr[lo:lo + n])
+        elif into is not None and n:
+            bad = into(idx, self.flat, [self.offsets[i] + k for k in idx])
+        if bad is not None:  # read (scattered) and checked in one call (an FMU adapter with its calls from C)
             def get(t):
                 if bad():
                     nonfinite(i, idx, t)
+
+            def failed(st, t):  # the error of a program's call of this get (see _compile_program)
+                if st < 0:
+                    nonfinite(i, idx, t)
+                raise bad.error(st)
+            get.op, get.failed = getattr(bad, "op", None), failed
             return get
         if bind is not None:
             # the check: the sum of the values read (inf or nan if one is, or on overflow), over a
@@ -343,6 +355,10 @@ class Algorithm:
         gather = getattr(slave, "bind_set_from", None)
         write = gather(op.idx, self.flat, src) if gather is not None else None
         if write is not None:  # gathered and set in one call (an FMU adapter with its calls from C)
+            if getattr(write, "op", None) is not None:
+                def failed(st, t):
+                    raise write.error(st)
+                write.failed = failed
             return write
         if bind is not None:
             write, buf = bind(op.idx)
@@ -465,11 +481,55 @@ class Algorithm:
             u = self._uniform_exchange = (self._compiled_plan(self.plan(self._every))
                                           if self._uniform and self.scheme is not Scheme.GAUSS_SEIDEL else False)
         if u and n1 <= n_total:
+            prog = self._program
+            if prog is None:
+                prog = self._program = self._compile_program(u)
+            if prog:
+                t = start + n * h
+                failed = prog[0](t, h)
+                if failed is not None:
+                    self._program_failed(prog, failed, t, h, start + n1 * h)
+                t_end = t + h
+                for s in prog[1]:
+                    s.time = t_end
+                calls = self.calls
+                calls["step"] += prog[2]
+                calls["get"] += u[2]
+                calls["set"] += u[3]
+                return
             self._step_every(start + n * h, h)
             self._run(u, start + n1 * h)
             return
         self.step(n, n_total, start, h)
         self.exchange(n1, start + n1 * h, n1 == n_total)
+
+    def _compile_program(self, compiled: tuple):
+        """A uniform base step (every slave's step, then the exchange ``compiled``) as one program of
+        calls made from C (:meth:`cosim.fmu.FmuSlave.program`): ``(run, slaves, n_steps, calls)``,
+        or False where a slave or a call of the exchange is not an FMI call from C."""
+        make = getattr(self.slaves[0], "program", None) if self.slaves else None
+        steps = [s.step_op() if hasattr(s, "step_op") else None for s in self.slaves]
+        ops = [getattr(f, "op", None) for f in compiled[1]]
+        if make is None or any(o is None for o in steps + ops):
+            return False
+        run = make(steps + ops)
+        if run is None:
+            return False
+        return run, tuple(self.slaves), len(steps), steps + list(compiled[1])
+
+    def _program_failed(self, prog: tuple, failed: Tuple[int, int], t: float, h: float, t1: float) -> None:
+        """Raise the error of call ``k`` of a program, as the same call made from Python raises it.
+        The slaves stepped before it are at ``t + h``."""
+        k, st = failed
+        _, slaves, n_steps, calls = prog
+        if k < n_steps:
+            for s in slaves[:k]:
+                s.time = t + h
+            raise slaves[k].step_error(st, t, h)
+        for s in slaves:
+            s.time = t + h
+        calls[k].failed(st, t1)
+        raise CosimError(f"call {k} of the step at t = {t:.10g} s failed with status {st}")  # (failed raises)
 
     def _gs(self, i: int) -> tuple:
         """Gauss-Seidel: the compiled set of all inputs and get of all outputs of slave ``i``."""

@@ -4,6 +4,7 @@ and the model-description reader. :func:`make_slave` picks the adapter from the 
 from __future__ import annotations
 
 import ctypes
+import functools
 import os
 import re
 import shutil
@@ -31,6 +32,8 @@ def _load_fmicall():
 
 
 _FMICALL = _load_fmicall()
+#: the kinds of call of a program (cosim/_fmicall.c)
+_OP_STEP, _OP_GET_FINITE, _OP_GET_INTO, _OP_SET_FROM = range(4)
 
 
 # ---- FMU adapter -------------------------------------------------------------------------------
@@ -219,21 +222,42 @@ class FmuSlave:
         n = len(idx)
         assert out.dtype == np.float64 and out.flags.c_contiguous and len(out) == n
         vr = (ctypes.c_uint * n)(*[self._out_vr[k] for k in idx])
-        call, fail, what = self._calls.get_finite, self._fail, self._NAMES["get"]
-        fast = (ctypes.cast(self._c_get, ctypes.c_void_p).value, self.component, ctypes.addressof(vr), n,
-                out.ctypes.data, self._nogil)
+        return self._c_get_caller(self._calls.get_finite, _OP_GET_FINITE, vr, n, out.ctypes.data, 0, 0, (vr, out))
 
-        def bad(_keep=(vr, out)):
-            st = call(*fast)
+    def bind_get_into(self, idx, base: np.ndarray, dst: Sequence[int]):
+        """``bad()`` as :meth:`bind_get_checked`, for outputs ``idx`` read into ``base[dst]`` (``base``
+        a contiguous float64 array the caller keeps alive): read into a buffer, scattered from C."""
+        if self._calls is None:
+            return None
+        n = len(idx)
+        assert base.dtype == np.float64 and base.flags.c_contiguous and all(0 <= k < len(base) for k in dst)
+        vr = (ctypes.c_uint * n)(*[self._out_vr[k] for k in idx])
+        buf = (ctypes.c_double * n)()
+        where = np.array(dst, dtype=np.intp)
+        return self._c_get_caller(self._calls.get_into, _OP_GET_INTO, vr, n, ctypes.addressof(buf), base.ctypes.data,
+                                  where.ctypes.data, (vr, buf, where, base))
+
+    def _c_get_caller(self, call, kind: int, vr, n: int, values: int, base: int, index: int, keep: tuple):
+        """``bad()`` of :meth:`bind_get_checked` and :meth:`bind_get_into`; its ``op`` (the same call for
+        a program, see :meth:`program`) and ``error(status)``."""
+        fail, what = self._fail, self._NAMES["get"]
+        fn = ctypes.cast(self._c_get, ctypes.c_void_p).value
+        args = (fn, self.component, ctypes.addressof(vr), n, values) + ((base, index) if kind == _OP_GET_INTO else ())
+        args += (self._nogil,)
+
+        def bad(_keep=keep):
+            st = call(*args)
             if st > 1:
                 raise fail(what, st, self.time) from None
             return st < 0
+        bad.op = (kind, fn, self.component, ctypes.addressof(vr), n, values, base, index, int(self._nogil))
+        bad.error = lambda st: fail(what, st, self.time)
         return bad
 
     def bind_set_from(self, idx, base: np.ndarray, src: Sequence[int]):
         """``write()``: sets inputs ``idx`` to ``base[src]`` (``base`` a contiguous float64 array the
         caller keeps alive) by one fmi2SetReal made from C. None where cosim._fmicall is not built
-        (use :meth:`bind_set`)."""
+        (use :meth:`bind_set`). ``write.op``, ``write.error``: as for :meth:`bind_get_checked`."""
         if self._calls is None:
             return None
         n = len(idx)
@@ -241,10 +265,35 @@ class FmuSlave:
         vr = (ctypes.c_uint * n)(*[self._in_vr[k] for k in idx])
         buf = (ctypes.c_double * n)()
         where = np.array(src, dtype=np.intp)
-        return self._c_caller(self._calls.set_from, (ctypes.cast(self._c_set, ctypes.c_void_p).value, self.component,
-                                                     ctypes.addressof(vr), n, ctypes.addressof(buf), base.ctypes.data,
-                                                     where.ctypes.data, self._nogil),
-                              self._NAMES["set"], (vr, buf, where, base))
+        fn = ctypes.cast(self._c_set, ctypes.c_void_p).value
+        write = self._c_caller(self._calls.set_from, (fn, self.component, ctypes.addressof(vr), n, ctypes.addressof(buf),
+                                                      base.ctypes.data, where.ctypes.data, self._nogil),
+                               self._NAMES["set"], (vr, buf, where, base))
+        write.op = (_OP_SET_FROM, fn, self.component, ctypes.addressof(vr), n, ctypes.addressof(buf), base.ctypes.data,
+                    where.ctypes.data, int(self._nogil))
+        write.error = lambda st: self._fail(self._NAMES["set"], st, self.time)
+        return write
+
+    def step_op(self):
+        """This FMU's fmi2DoStep as a call of a program (see :meth:`program`), or None where
+        cosim._fmicall is not built."""
+        if self._calls is None:
+            return None
+        return (_OP_STEP, self._step_fn, self.component, 0, 0, 0, 0, 0, int(self._nogil))
+
+    def step_error(self, status: int, t: float, h: float) -> CosimError:
+        """The error :meth:`do_step` raises for ``status``."""
+        return self._fail(f"fmi2DoStep (h = {h:.10g} s)", status, t)
+
+    @staticmethod
+    def program(ops: Sequence[tuple]):
+        """``run(t, h)``: the calls ``ops`` (each a ``step_op()`` or the ``op`` of a binding) made in
+        order by one call into C, returning None, or ``(k, status)`` for the first call that failed
+        (status -1: a get read a value that is not finite); the calls after it are not made. The
+        bindings must stay alive as long as ``run``. None where cosim._fmicall is not built."""
+        if _FMICALL is None:
+            return None
+        return functools.partial(_FMICALL.run, _FMICALL.program(tuple(ops)))
 
     def _c_caller(self, call, args: tuple, what: str, keep: tuple, result=None):
         """``f(t=None)``: ``call(*args)`` (a function of cosim._fmicall), an error naming ``what`` where
