@@ -195,7 +195,7 @@ class SlaveCore:
 
     A standard's mapping supplies ``FMI_VERSION``, ``_ERROR`` (its error status), :meth:`_variable`
     (the pythonfmu variable of a :class:`Var`), ``_base_set_float``/``_base_get_float`` (its
-    library's own setter/getter of floats) and its model description.
+    library's own setter/getter of floats), ``_STEP_CALLBACKS`` and its model description.
     """
 
     FMI_VERSION = 0
@@ -204,11 +204,21 @@ class SlaveCore:
     #: arguments of fmi3EnterInitializationMode): the first doStep's communication point is taken as
     #: the start time instead of being checked against it.
     _START_FROM_FIRST_STEP = False
+    #: The callbacks the library calls every step, by name: each FMU class holds them in its own dict.
+    _STEP_CALLBACKS: Tuple[str, ...] = ()
     hidden_state: Sequence[str] = ()
     description = ""
     author = "hfv-cosim developers"
     version = "0.1.0"
     license = "MIT"
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        # pythonfmu (and pythonfmu3) call them by PyObject_CallMethod, a new name string each call: a
+        # miss in the type's attribute cache, then a search of the classes in order, this one's first
+        for name in cls._STEP_CALLBACKS:
+            if name not in cls.__dict__:
+                setattr(cls, name, getattr(cls, name))
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)

@@ -24,6 +24,7 @@ class CoSimSlave(SlaveCore, Fmi2Slave):
     _base_get_float = Fmi2Slave.get_real
     set_real = SlaveCore._set_floats
     get_real = SlaveCore._get_floats
+    _STEP_CALLBACKS = ("get_real", "set_real", "do_step")
 
     def _variable(self, var: Var):
         return _TYPES[var.type](var.name, causality=Fmi2Causality[var.causality],

@@ -31,6 +31,7 @@ class CoSimSlave(SlaveCore, Fmi3Slave):
     _base_get_float = Fmi3Slave.get_float64
     set_float64 = SlaveCore._set_floats
     get_float64 = SlaveCore._get_floats
+    _STEP_CALLBACKS = ("get_float64", "set_float64", "do_step")
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)

@@ -73,3 +73,21 @@ def test_attrs_getter_reads_instance_attributes_and_falls_back_for_class_ones():
     o.a = 3.0
     assert get(o) == (3.0, 2.0) and attrs_getter(o, ("b",))(o) == (2.0,) and attrs_getter(o, ())(o) == ()
     assert attrs_getter(o, ("a", "p"))(o) == (3.0, 5.0)  # a property: getattr
+
+
+def test_each_fmu_class_holds_the_step_callbacks_in_its_own_dict():
+    from fmus.common.slave import CoSimSlave
+    from fmus.gndsc_controller.GndscController import GndscController
+    from fmus.hfv_plant.HfvPlant import HfvPlant
+
+    class Sub(HfvPlant):
+        def do_step(self, current_time, step_size):
+            return super().do_step(current_time, step_size)
+
+    assert CoSimSlave._STEP_CALLBACKS == ("get_real", "set_real", "do_step")
+    for cls in (HfvPlant, GndscController, VelocityPid, Sub):
+        for name in CoSimSlave._STEP_CALLBACKS:
+            own = vars(cls)[name]
+            assert own is (Sub.__dict__["do_step"] if (cls, name) == (Sub, "do_step") else getattr(CoSimSlave, name))
+    s = _pid()
+    assert s.do_step(0.0, 0.01) is True and s.get_real([s._vr_by_name["V_r"]])[0] == s.V_r
