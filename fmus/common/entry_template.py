@@ -133,6 +133,7 @@ def _on_the_initializing_thread():
 
 
 _HELD = set()  # load addresses of the binaries whose PyState keeper already has its extra count
+_SYMBOLS = {}  # (binary, its size and time, where finalize is loaded) -> the two symbols' values
 
 
 def _hold_py_state(path, finalize_address):
@@ -146,24 +147,15 @@ def _hold_py_state(path, finalize_address):
     import struct
 
     try:
-        with open(path, "rb") as f:
-            elf = f.read()
-        if elf[:4] != b"\x7fELF" or elf[4] != 2 or elf[5] != 1:  # ELF64, little endian
-            return
-        shoff, = struct.unpack_from("<Q", elf, 0x28)
-        shentsize, shnum = struct.unpack_from("<HH", elf, 0x3A)
-        sections = [struct.unpack_from("<IIQQQQIIQQ", elf, shoff + k * shentsize) for k in range(shnum)]
-        values = {}
-        for sh in sections:
-            if sh[1] != 2:  # SHT_SYMTAB
-                continue
-            strtab = sections[sh[6]]
-            for k in range(sh[5] // sh[9]):
-                name, _, _, _, value, _ = struct.unpack_from("<IBBHQQ", elf, sh[4] + k * sh[9])
-                start = strtab[4] + name
-                text = elf[start:elf.index(b"\0", start)]
-                if text in (b"finalizePythonInterpreter", b"_ZN12_GLOBAL__N_17pyStateE"):
-                    values[text] = value
+        st = os.stat(path)
+        key = (path, st.st_size, st.st_mtime_ns, finalize_address)
+        values = _SYMBOLS.get(key)
+        if values is None:  # read once per loaded binary (~1 ms), not at every instantiation
+            values = _elf_symbols(path, (b"finalizePythonInterpreter", b"_ZN12_GLOBAL__N_17pyStateE"))
+            if values is None:
+                return
+            if len(_SYMBOLS) < 64:
+                _SYMBOLS[key] = values
         if len(values) != 2:
             return False
         base = finalize_address - values[b"finalizePythonInterpreter"]
@@ -180,6 +172,32 @@ def _hold_py_state(path, finalize_address):
         return True
     except (OSError, ValueError, struct.error):
         return False
+
+
+def _elf_symbols(path, names):
+    """{name: value} of the symbols ``names`` found in the ELF symbol tables of the file ``path``, or
+    None where it is not a little-endian ELF64 file."""
+    import struct
+
+    with open(path, "rb") as f:
+        elf = f.read()
+    if elf[:4] != b"\x7fELF" or elf[4] != 2 or elf[5] != 1:  # ELF64, little endian
+        return None
+    shoff, = struct.unpack_from("<Q", elf, 0x28)
+    shentsize, shnum = struct.unpack_from("<HH", elf, 0x3A)
+    sections = [struct.unpack_from("<IIQQQQIIQQ", elf, shoff + k * shentsize) for k in range(shnum)]
+    values = {}
+    for sh in sections:
+        if sh[1] != 2:  # SHT_SYMTAB
+            continue
+        strtab = sections[sh[6]]
+        for k in range(sh[5] // sh[9]):
+            name, _, _, _, value, _ = struct.unpack_from("<IBBHQQ", elf, sh[4] + k * sh[9])
+            start = strtab[4] + name
+            text = elf[start:elf.index(b"\0", start)]
+            if text in names:
+                values[text] = value
+    return values
 
 
 class ENTRY_CLASS(Fmi2Slave):
