@@ -2,7 +2,8 @@
 
 Each FMU bundles a copy of the ``fmus`` package renamed to a name unique to the build,
 ``hfv_cosim_<model identifier>_<guid>`` (the guid is also the FMU's ``guid``), and its entry file
-``resources/<model identifier>.py`` is the small stable loader of fmus/common/entry_template.py,
+``resources/<model identifier>.py`` is the small stable loader of fmus/common/entry_template.py
+(with its functions in ``resources/_hfv_cosim_entry_<model identifier>.py``, fmus/common/entry_support.py),
 which imports that package from the instance's own ``resources`` folder. The modules inside
 ``fmus`` import each other relatively, so the same files work as the source package ``fmus`` and
 under the bundle's name; nothing on the host's path or in its ``sys.modules`` can stand in for a
@@ -46,6 +47,12 @@ DEFAULT_OUT3 = Path("build") / "fmus3"
 FMI_VERSIONS = (2, 3)
 ENTRY_FILE = "hfv_cosim_entry.json"
 ENTRY_TEMPLATE = Path("common") / "entry_template.py"
+ENTRY_SUPPORT = Path("common") / "entry_support.py"
+
+
+def support_name(model: str) -> str:
+    """The module name of the entry's loader, ``resources/<it>.py`` (see fmus/common/entry_support.py)."""
+    return f"_hfv_cosim_entry_{model}"
 
 
 def bundle_name(model: str, guid: str) -> str:
@@ -62,7 +69,9 @@ def _stage(source: Path, stage: Path, model: str, guid: str, fmi_version: int = 
     """Lay out what goes into ``resources/``: the entry file, the entry JSON, the renamed package."""
     package = bundle_name(model, guid)
     pkg_dir = stage / package
-    shutil.copytree(source, pkg_dir, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+    # (the entry's template and loader are written beside the package, not used inside it)
+    shutil.copytree(source, pkg_dir, ignore=shutil.ignore_patterns("__pycache__", "*.pyc", ENTRY_TEMPLATE.name,
+                                                                   ENTRY_SUPPORT.name))
     # only the mapping of this standard: the other one imports a library this FMU does not use
     (pkg_dir / "common" / ("fmi3.py" if fmi_version == 2 else "fmi2.py")).unlink()
     init = pkg_dir / "__init__.py"
@@ -81,6 +90,10 @@ def _stage(source: Path, stage: Path, model: str, guid: str, fmi_version: int = 
     template = (source / ENTRY_TEMPLATE).read_text(encoding="utf-8")
     entry = stage / f"{model}.py"
     text = re.sub(r"\bENTRY_CLASS\b", model, template)
+    text, n = re.subn(r"^from ENTRY_SUPPORT import", f"from {support_name(model)} import", text, flags=re.M)
+    if n != 1:
+        raise RuntimeError(f"{source / ENTRY_TEMPLATE}: expected one line 'from ENTRY_SUPPORT import ...'")
+    shutil.copyfile(source / ENTRY_SUPPORT, stage / f"{support_name(model)}.py")
     if fmi_version == 3:
         for old, new in (("from pythonfmu import Fmi2Slave", "from pythonfmu3 import Fmi3Slave"),
                          (f"class {model}(Fmi2Slave):", f"class {model}(Fmi3Slave):"),
@@ -98,9 +111,10 @@ def _forget(stage: Path, model: str, package: str) -> None:
     for name in list(sys.modules):
         if name == package or name.startswith(package + "."):
             del sys.modules[name]
-    entry = sys.modules.get(model)
-    if entry is not None and str(getattr(entry, "__file__", "")).startswith(str(stage)):
-        del sys.modules[model]
+    for name in (model, support_name(model)):
+        entry = sys.modules.get(name)
+        if entry is not None and str(getattr(entry, "__file__", "")).startswith(str(stage)):
+            del sys.modules[name]
     sys.path[:] = [p for p in sys.path if not str(p).startswith(str(stage))]
 
 
@@ -137,7 +151,8 @@ def build_fmus(out: Path | str | None = None, names=None, source: Path | str | N
             try:
                 with contextlib.redirect_stdout(io.StringIO()):
                     path = FmuBuilder.build_FMU(
-                        entry, dest=out, project_files=[stage / package, stage / ENTRY_FILE], **options)
+                        entry, dest=out, project_files=[stage / package, stage / ENTRY_FILE,
+                                                         stage / f"{support_name(name)}.py"], **options)
             finally:
                 _forget(stage, name, package)
         built[name] = Path(path)

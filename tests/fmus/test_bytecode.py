@@ -83,3 +83,23 @@ def test_an_edited_source_is_compiled_not_run_stale(fmu_dir):
     got = _load(fmu_dir / "VelocityPid.fmu", "edit")
     assert [c for c in got["compiled"] if c.endswith("common/prefilter.py")], got["compiled"]
     assert got["edited"] == [True]
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_the_entry_file_compiled_at_every_instantiation_is_small(fmu_dir, model):
+    # pythonfmu compiles resources/<model>.py again at every fmi2Instantiate (~1 ms for the ~190 lines
+    # the loader took): the file holds the class and the per-instantiation statement only, its
+    # functions are in the loader module beside it, imported once per process
+    import ast
+
+    with zipfile.ZipFile(fmu_dir / f"{model}.fmu") as z:
+        entry = ast.parse(z.read(f"resources/{model}.py").decode())
+        loader = ast.parse(z.read(f"resources/_hfv_cosim_entry_{model}.py").decode())
+        names = z.namelist()
+    assert not [n for n in entry.body if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef))]
+    assert [n.name for n in entry.body if isinstance(n, ast.ClassDef)] == [model]
+    froms = [n.module for n in entry.body if isinstance(n, ast.ImportFrom)]
+    assert f"_hfv_cosim_entry_{model}" in froms
+    assert {"load_implementation", "release_py_state"} <= {n.name for n in loader.body if isinstance(n, ast.FunctionDef)}
+    # neither template is copied into the bundled package, where nothing uses them
+    assert not [n for n in names if n.endswith(("/common/entry_template.py", "/common/entry_support.py"))]

@@ -1,5 +1,5 @@
 """pythonfmu 0.7.0's double release of its interpreter keeper at process exit, compensated by the
-FMUs (fmus/common/entry_template.py), checked under valgrind in both kinds of host: a Python host
+FMUs (fmus/common/entry_support.py), checked under valgrind in both kinds of host: a Python host
 (fmpy) and a host without Python (cosim/hosts/c/fmi2_host.c). Without the compensation valgrind reports an
 invalid access in ``finalizePythonInterpreter`` at exit, in both."""
 import os

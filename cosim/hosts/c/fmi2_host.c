@@ -84,7 +84,7 @@ static void remove_extracted(Fmu *m);
 /* End the process: remove the extracted folders, flush, exit normally (the loaded libraries' exit
  * handlers run). pythonfmu 0.7.0's binary releases its static `pyState` (a std::shared_ptr) twice at
  * exit, as a C++ static and again in its ELF destructor `finalizePythonInterpreter`; the FMUs
- * compensate for that themselves (fmus/common/entry_template.py), so a plain exit is clean.
+ * compensate for that themselves (fmus/common/entry_support.py), so a plain exit is clean.
  * FMI2_HOST_QUICK_EXIT=1 ends with _exit instead, without those handlers. */
 static void finish(int status) {
     for (int i = 0; i < nopened; i++) remove_extracted(opened[i]);
