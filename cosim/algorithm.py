@@ -301,12 +301,9 @@ class Algorithm:
             def get(t):
                 if bad():
                     nonfinite(i, idx, t)
-
-            def failed(st, t):  # the error of a program's call of this get (see _compile_program)
-                if st < 0:
-                    nonfinite(i, idx, t)
-                raise bad.error(st)
-            get.op, get.failed = getattr(bad, "op", None), failed
+            # for a program's call of this get (see _compile_program, _program_failed)
+            get.op, get.error = getattr(bad, "op", None), getattr(bad, "error", None)
+            get.nonfinite = lambda t: nonfinite(i, idx, t)
             return get
         if bind is not None:
             # the check: the sum of the values read (inf or nan if one is, or on overflow), over a
@@ -355,10 +352,6 @@ class Algorithm:
         gather = getattr(slave, "bind_set_from", None)
         write = gather(op.idx, self.flat, src) if gather is not None else None
         if write is not None:  # gathered and set in one call (an FMU adapter with its calls from C)
-            if getattr(write, "op", None) is not None:
-                def failed(st, t):
-                    raise write.error(st)
-                write.failed = failed
             return write
         if bind is not None:
             write, buf = bind(op.idx)
@@ -506,7 +499,8 @@ class Algorithm:
     def _compile_program(self, compiled: tuple):
         """A uniform base step (every slave's step, then the exchange ``compiled``) as one program of
         calls made from C (:meth:`cosim.fmu.FmuSlave.program`): ``(run, slaves, n_steps, calls)``,
-        or False where a slave or a call of the exchange is not an FMI call from C."""
+        or False where a slave or a call of the exchange is not an FMI call from C (a call with an
+        ``op`` has its ``error(status)``, a get also ``nonfinite(t)``)."""
         make = getattr(self.slaves[0], "program", None) if self.slaves else None
         steps = [s.step_op() if hasattr(s, "step_op") else None for s in self.slaves]
         ops = [getattr(f, "op", None) for f in compiled[1]]
@@ -528,8 +522,9 @@ class Algorithm:
             raise slaves[k].step_error(st, t, h)
         for s in slaves:
             s.time = t + h
-        calls[k].failed(st, t1)
-        raise CosimError(f"call {k} of the step at t = {t:.10g} s failed with status {st}")  # (failed raises)
+        if st < 0:  # a get read a value that is not finite: named as the get names it
+            calls[k].nonfinite(t1)
+        raise calls[k].error(st)
 
     def _gs(self, i: int) -> tuple:
         """Gauss-Seidel: the compiled set of all inputs and get of all outputs of slave ``i``."""

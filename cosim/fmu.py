@@ -216,63 +216,65 @@ class FmuSlave:
     def bind_get_checked(self, idx, out: np.ndarray):
         """``bad()``: reads outputs ``idx`` into ``out`` (a contiguous float64 array the caller keeps
         alive) by one fmi2GetReal made from C, and returns True when a value read is not finite (the
-        caller names it), else False. None where cosim._fmicall is not built (use :meth:`bind_get`)."""
+        caller names it), else False. None where cosim._fmicall is not built (use :meth:`bind_get`).
+        ``bad.op``, ``bad.error``: see :meth:`_c_binding`."""
         if self._calls is None:
             return None
         n = len(idx)
         assert out.dtype == np.float64 and out.flags.c_contiguous and len(out) == n
         vr = (ctypes.c_uint * n)(*[self._out_vr[k] for k in idx])
-        return self._c_get_caller(self._calls.get_finite, _OP_GET_FINITE, vr, n, out.ctypes.data, 0, 0, (vr, out))
+        return self._c_binding(_OP_GET_FINITE, vr, n, out.ctypes.data, 0, 0, (vr, out))
 
     def bind_get_into(self, idx, base: np.ndarray, dst: Sequence[int]):
         """``bad()`` as :meth:`bind_get_checked`, for outputs ``idx`` read into ``base[dst]`` (``base``
         a contiguous float64 array the caller keeps alive): read into a buffer, scattered from C."""
         if self._calls is None:
             return None
-        n = len(idx)
-        assert base.dtype == np.float64 and base.flags.c_contiguous and all(0 <= k < len(base) for k in dst)
-        vr = (ctypes.c_uint * n)(*[self._out_vr[k] for k in idx])
-        buf = (ctypes.c_double * n)()
-        where = np.array(dst, dtype=np.intp)
-        return self._c_get_caller(self._calls.get_into, _OP_GET_INTO, vr, n, ctypes.addressof(buf), base.ctypes.data,
-                                  where.ctypes.data, (vr, buf, where, base))
-
-    def _c_get_caller(self, call, kind: int, vr, n: int, values: int, base: int, index: int, keep: tuple):
-        """``bad()`` of :meth:`bind_get_checked` and :meth:`bind_get_into`; its ``op`` (the same call for
-        a program, see :meth:`program`) and ``error(status)``."""
-        fail, what = self._fail, self._NAMES["get"]
-        fn = ctypes.cast(self._c_get, ctypes.c_void_p).value
-        args = (fn, self.component, ctypes.addressof(vr), n, values) + ((base, index) if kind == _OP_GET_INTO else ())
-        args += (self._nogil,)
-
-        def bad(_keep=keep):
-            st = call(*args)
-            if st > 1:
-                raise fail(what, st, self.time) from None
-            return st < 0
-        bad.op = (kind, fn, self.component, ctypes.addressof(vr), n, values, base, index, int(self._nogil))
-        bad.error = lambda st: fail(what, st, self.time)
-        return bad
+        vr, n, buf, where = self._indexed(self._out_vr, idx, base, dst)
+        return self._c_binding(_OP_GET_INTO, vr, n, ctypes.addressof(buf), base.ctypes.data, where.ctypes.data,
+                               (vr, buf, where, base))
 
     def bind_set_from(self, idx, base: np.ndarray, src: Sequence[int]):
         """``write()``: sets inputs ``idx`` to ``base[src]`` (``base`` a contiguous float64 array the
         caller keeps alive) by one fmi2SetReal made from C. None where cosim._fmicall is not built
-        (use :meth:`bind_set`). ``write.op``, ``write.error``: as for :meth:`bind_get_checked`."""
+        (use :meth:`bind_set`). ``write.op``, ``write.error``: see :meth:`_c_binding`."""
         if self._calls is None:
             return None
+        vr, n, buf, where = self._indexed(self._in_vr, idx, base, src)
+        return self._c_binding(_OP_SET_FROM, vr, n, ctypes.addressof(buf), base.ctypes.data, where.ctypes.data,
+                               (vr, buf, where, base))
+
+    @staticmethod
+    def _indexed(refs: Sequence[int], idx, base: np.ndarray, positions: Sequence[int]) -> tuple:
+        """(value references of ``idx``, n, a buffer of n doubles, ``positions`` as intp indices) of a
+        read into or a write from ``base[positions]``."""
         n = len(idx)
-        assert base.dtype == np.float64 and base.flags.c_contiguous and all(0 <= k < len(base) for k in src)
-        vr = (ctypes.c_uint * n)(*[self._in_vr[k] for k in idx])
-        buf = (ctypes.c_double * n)()
-        where = np.array(src, dtype=np.intp)
-        fn = ctypes.cast(self._c_set, ctypes.c_void_p).value
-        write = self._c_caller(self._calls.set_from, (fn, self.component, ctypes.addressof(vr), n, ctypes.addressof(buf),
-                                                      base.ctypes.data, where.ctypes.data, self._nogil),
-                               self._NAMES["set"], (vr, buf, where, base))
-        write.op = (_OP_SET_FROM, fn, self.component, ctypes.addressof(vr), n, ctypes.addressof(buf), base.ctypes.data,
-                    where.ctypes.data, int(self._nogil))
-        write.error = lambda st: self._fail(self._NAMES["set"], st, self.time)
-        return write
+        assert base.dtype == np.float64 and base.flags.c_contiguous and all(0 <= k < len(base) for k in positions)
+        return ((ctypes.c_uint * n)(*[refs[k] for k in idx]), n, (ctypes.c_double * n)(),
+                np.array(positions, dtype=np.intp))
+
+    def _c_binding(self, kind: int, vr, n: int, values: int, base: int, index: int, keep: tuple):
+        """``f(t=None)``: the call ``kind`` (get_finite, get_into or set_from of cosim._fmicall) made from
+        C, an error for a status worse than fmi2Warning, else True where a value read is not finite;
+        ``f.op``, the same call for a program (see :meth:`program`); ``f.error(status)``, its error.
+        ``keep``: the buffers whose addresses the call holds (alive as long as ``f``)."""
+        if kind == _OP_SET_FROM:
+            call, c_fn, what = self._calls.set_from, self._c_set, self._NAMES["set"]
+        else:
+            call = self._calls.get_finite if kind == _OP_GET_FINITE else self._calls.get_into
+            c_fn, what = self._c_get, self._NAMES["get"]
+        fail = self._fail
+        op = (kind, ctypes.cast(c_fn, ctypes.c_void_p).value, self.component, ctypes.addressof(vr), n, values,
+              base, index, int(self._nogil))
+        args = op[1:6] + (op[6:8] if kind != _OP_GET_FINITE else ()) + (self._nogil,)
+
+        def f(t=None, _keep=keep):
+            st = call(*args)
+            if st > 1:
+                raise fail(what, st, self.time) from None
+            return st < 0
+        f.op, f.error = op, lambda st: fail(what, st, self.time)
+        return f
 
     def step_op(self):
         """This FMU's fmi2DoStep as a call of a program (see :meth:`program`), or None where

@@ -65,29 +65,13 @@ def test_a_non_finite_output_is_named_as_through_ctypes(tmp_path_factory, tmp_pa
 
 @needs_module
 def test_set_from_gathers_and_get_finite_flags():
-    # a C function of the same signature as fmi2SetReal / fmi2GetReal stands in for the FMU: memcpy-like
-    # round trip through a ctypes callback that copies the values it is given into a store
+    # C functions of the same signatures as fmi2SetReal / fmi2GetReal stand in for the FMU (_fakes)
     import ctypes
 
     import numpy as np
 
     store = np.zeros(3)
-    proto = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.POINTER(ctypes.c_uint), ctypes.c_size_t,
-                             ctypes.POINTER(ctypes.c_double))
-
-    @proto
-    def fake_set(c, vr, n, values):
-        for i in range(n):
-            store[vr[i]] = values[i]
-        return 0
-
-    @proto
-    def fake_get(c, vr, n, values):
-        for i in range(n):
-            values[i] = store[vr[i]]
-        return 0
-
-    fn_set, fn_get = (ctypes.cast(f, ctypes.c_void_p).value for f in (fake_set, fake_get))
+    (fn_set, fn_get, _), keep, _, _ = _fakes(store)
     vr = (ctypes.c_uint * 2)(2, 0)
     buf = (ctypes.c_double * 2)()
     base, src = np.array([10.0, 11.0, 12.0, 13.0]), np.array([3, 1], dtype=np.intp)
