@@ -540,6 +540,8 @@ class SlaveCore:
         held and checks each is finite; a subclass checks its states and the outputs that depend on
         them only, cheaper, and leaves the rest to the next evaluation (see :meth:`_refresh`)."""
         self._refresh()
+        if not self._dirty:  # evaluated, every output finite
+            return None
         return self._eval_problem or self._nonfinite_output()
 
     def _nonfinite_output(self) -> Optional[str]:

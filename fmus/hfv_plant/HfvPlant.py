@@ -12,7 +12,8 @@ import math
 import operator
 
 from ..common.slave import Bound, CoSimSlave, POSITIVE
-from .model import H_CRUISE, V_CRUISE, PlantParams, input_forces, integrate, state_forces, trim
+from ..common.core import attr_setter
+from .model import H_CRUISE, OUTPUTS, V_CRUISE, PlantParams, integrate, outputs, trim
 
 #: Level-flight trim (alpha [rad], delta_e [rad], Phi [1]) at the paper's flight condition, nominal
 #: model: the start values of the inputs.
@@ -22,6 +23,7 @@ PERTURBATION = Bound(-1.0, None, lo_strict=True)
 PERTURBATIONS = ("dCL", "dCD", "dCM", "dCMde", "dT")
 STATE = ("V", "h", "alpha", "gamma", "q")
 _PERTURBATIONS_GET = operator.attrgetter(*PERTURBATIONS)
+_OUTPUTS_SET = attr_setter(OUTPUTS)
 
 
 class HfvPlant(CoSimSlave):
@@ -84,7 +86,6 @@ class HfvPlant(CoSimSlave):
         self.x_V, self.x_h, self.x_alpha, self.x_gamma, self.x_q = V_CRUISE, H_CRUISE, 3.5 * deg, 0.0, 0.0
         self._pkey = None
         self._praw = None
-        self._sf = None  # state_forces at the current state, once per step (None: not yet)
         self._plant = PlantParams().coefficients()
 
     # ---- helpers -------------------------------------------------------------------------------
@@ -124,40 +125,15 @@ class HfvPlant(CoSimSlave):
         self.x_V, self.x_h = float(self.V0), float(self.h0)
         self.x_alpha, self.x_gamma, self.x_q = float(self.alpha0), float(self.gamma0), float(self.q0)
 
-    def _state_forces(self):
-        sf = self._sf
-        if sf is None or not self._stepped:  # before the first step parameters may still change
-            try:
-                sf = state_forces(self.x_V, self.x_h, self.x_alpha, self._coefficients())
-            except (OverflowError, ValueError):
-                sf = (math.nan,) * 6
-            self._sf = sf
-        return sf
-
     def update_outputs(self):
-        self.V, self.h, self.alpha, self.gamma, self.q = (
-            self.x_V, self.x_h, self.x_alpha, self.x_gamma, self.x_q)
-        self.theta = self.x_alpha + self.x_gamma
         de, phi = self._inputs()
-        self.qbar, self.D, self.L, a2, qSc, M0 = self._state_forces()
-        self.T, self.Myy = input_forces(self.x_alpha, a2, qSc, M0, de, phi, self._coefficients())
+        _OUTPUTS_SET(self, outputs(self.x_V, self.x_h, self.x_alpha, self.x_gamma, self.x_q, de, phi,
+                                   self._coefficients()))
 
-    def step_check(self):
-        # the states are checked in advance; here the outputs of the state alone, with the state
-        # part of the forces kept for the outputs' evaluation (T and Myy add the inputs then)
-        self._sf = None
-        qbar, D, L, a2, qSc, M0 = self._state_forces()
-        theta = self.x_alpha + self.x_gamma
-        total = qbar + D + L + qSc + M0 + theta
-        if total - total == 0.0:
-            return None
-        for name, value in zip(("qbar", "D", "L", "Myy", "Myy", "theta"), (qbar, D, L, qSc, M0, theta)):
-            if not math.isfinite(value):
-                return f"output {name} became {value}"
-        return None
+    # step_check: the default (every output evaluated with the inputs held and checked; the master
+    # reads the state outputs next, before it sets new inputs)
 
     def _state_restored(self):
-        self._sf = None
         self._praw = None  # the coefficients are checked against the restored parameters
 
     def advance(self, t, h):

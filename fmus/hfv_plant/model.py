@@ -256,6 +256,25 @@ def input_forces(alpha: float, a2: float, qSc: float, M0: float, delta_e: float,
     return T, c.zT * T + qSc * (M0 + c.CM_de * delta_e)
 
 
+#: The plant's outputs, in the order :func:`outputs` returns them (and the FMU declares them).
+OUTPUTS = ("V", "h", "alpha", "gamma", "theta", "q", "T", "D", "L", "Myy", "qbar")
+
+
+def outputs(V: float, h: float, alpha: float, gamma: float, q: float, delta_e: float, Phi: float,
+            c: PlantCoeffs) -> Tuple[float, ...]:
+    """The outputs :data:`OUTPUTS` at a state and the inputs: the state, ``theta = alpha + gamma``
+    and the :func:`forces` ``T, D, L, Myy, qbar``. Computed in the compiled :data:`OUTPUTS_KERNEL`
+    where it is built (the same operations, the same bits), else in Python; raises as
+    :func:`state_forces` does (``OverflowError`` where the density law's exp overflows)."""
+    if OUTPUTS_KERNEL is not None:
+        y = OUTPUTS_KERNEL(V, h, alpha, gamma, q, delta_e, Phi, c)
+        if y is not None:
+            return y
+    qbar, D, L, a2, qSc, M0 = state_forces(V, h, alpha, c)
+    T, Myy = input_forces(alpha, a2, qSc, M0, delta_e, Phi, c)
+    return (V, h, alpha, gamma, alpha + gamma, q, T, D, L, Myy, qbar)
+
+
 def derivatives(state: Sequence[float], delta_e: float, Phi: float,
                 p: Params = NOMINAL) -> State:
     """Right-hand side of equations (1)-(5).
@@ -426,18 +445,20 @@ def _rk4_steps(x0: float, x1: float, x2: float, x3: float, x4: float, delta_e: f
 
 
 def _load_kernel():
-    """``steps`` of the compiled kernel ``_rk4`` (``_rk4.c``: :func:`_rk4_steps` in C, the same
-    operations in the same order, so the same bits), or None (see :mod:`fmus.common.kernels`).
-    The kernel returns None wherever the Python code would raise or meet a non-finite value;
-    :func:`integrate` then runs the Python code, which raises or returns as it always did."""
+    """``steps`` and ``outputs`` of the compiled kernel ``_rk4`` (``_rk4.c``: :func:`_rk4_steps`
+    and :func:`outputs` in C, the same operations in the same order, so the same bits), or None
+    (see :mod:`fmus.common.kernels`). The kernel returns None wherever the Python code would raise
+    or meet a non-finite value; :func:`integrate` and :func:`outputs` then run the Python code,
+    which raises or returns as it always did."""
     from ..common.kernels import load
 
     k = load("_rk4", __package__)
-    return None if k is None else k.steps
+    return (None, None) if k is None else (k.steps, getattr(k, "outputs", None))
 
 
-#: The compiled RK4 horizon in use, or None (the Python code of :func:`_rk4_steps`).
-KERNEL = _load_kernel()
+#: The compiled RK4 horizon in use, or None (the Python code of :func:`_rk4_steps`); the compiled
+#: :func:`outputs`, or None.
+KERNEL, OUTPUTS_KERNEL = _load_kernel()
 
 
 def trim(V: float = V_CRUISE, h: float = H_CRUISE, p: Params = NOMINAL,

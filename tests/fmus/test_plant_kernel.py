@@ -101,3 +101,55 @@ def test_fmus_with_and_without_the_kernels_write_the_same_bytes(fmu_dir, tmp_pat
         assert r.stdout.split()[-1] == ("[True]" if label == "kernel" else "[False]"), r.stdout
         out[label] = csv.read_bytes()
     assert out["kernel"] == out["python"]
+
+
+def _outputs_python(x, de, phi, c):
+    V, h, alpha, gamma, q = x
+    qbar, D, L, a2, qSc, M0 = M.state_forces(V, h, alpha, c)
+    T, Myy = M.input_forces(alpha, a2, qSc, M0, de, phi, c)
+    return (V, h, alpha, gamma, alpha + gamma, q, T, D, L, Myy, qbar)
+
+
+@needs_kernel
+def test_outputs_kernel_equals_python_bit_for_bit_over_the_envelope():
+    rng = random.Random(20151002)
+    for _ in range(5000):
+        c = M.PlantParams(dCL=rng.uniform(-0.3, 0.3), dCD=rng.uniform(-0.3, 0.3), dCM=rng.uniform(-0.3, 0.3),
+                          dCMde=rng.uniform(-0.3, 0.3), dT=rng.uniform(-0.3, 0.3)).coefficients()
+        x = (rng.uniform(5000.0, 12000.0), rng.uniform(60000.0, 120000.0), rng.uniform(-0.3, 0.5),
+             rng.uniform(-0.3, 0.3), rng.uniform(-0.5, 0.5))
+        de, phi = rng.uniform(-0.5, 0.5), rng.uniform(0.0, 1.5)
+        got = M.OUTPUTS_KERNEL(*x, de, phi, c)
+        assert got == _outputs_python(x, de, phi, c), (x, de, phi)
+        assert all(type(v) is float for v in got) and len(got) == len(M.OUTPUTS)
+
+
+def test_outputs_are_forces_and_the_state_in_the_declared_order():
+    # the documented forces() and the state, named as the FMU declares its outputs
+    c = M.NOMINAL.coefficients()
+    x = (7900.0, 86500.0, 0.04, 0.002, -0.001)
+    y = dict(zip(M.OUTPUTS, M.outputs(*x, 0.1, 0.3, c)))
+    T, D, L, Myy, qbar = M.forces(x[0], x[1], x[2], 0.1, 0.3, c)
+    assert (y["T"], y["D"], y["L"], y["Myy"], y["qbar"]) == (T, D, L, Myy, qbar)
+    assert (y["V"], y["h"], y["alpha"], y["gamma"], y["q"]) == x and y["theta"] == x[2] + x[3]
+    from fmus.hfv_plant.HfvPlant import HfvPlant
+
+    declared = [v.name for v in HfvPlant(instance_name="p", resources="").vars.values()
+                if v.causality.name == "output"]
+    assert declared == list(M.OUTPUTS)
+
+
+@needs_kernel
+def test_where_python_raises_the_outputs_kernel_steps_aside():
+    c = M.NOMINAL.coefficients()
+    x = (7850.0, -2.0e7, 0.03, 0.0, 0.0)  # exp of the density law overflows
+    assert M.OUTPUTS_KERNEL(*x, 0.1, 0.2, c) is None
+    with pytest.raises(OverflowError):
+        M.outputs(*x, 0.1, 0.2, c)
+    nan = (7850.0, math.nan, 0.03, 0.0, 0.0)
+    assert M.OUTPUTS_KERNEL(*nan, 0.1, 0.2, c) is None
+    assert math.isnan(M.outputs(*nan, 0.1, 0.2, c)[-1])
+    with pytest.raises(TypeError, match="8 arguments"):
+        M.OUTPUTS_KERNEL(1.0, 2.0)
+    with pytest.raises(TypeError, match="26 floats"):
+        M.OUTPUTS_KERNEL(*x, 0.1, 0.2, c[:5])
