@@ -126,6 +126,9 @@ OUTPUTS = {
 _EV_OUTPUTS = tuple(n for n in OUTPUTS if n in {f.name for f in dataclasses.fields(Evaluation)})
 _EV_GET = operator.attrgetter(*_EV_OUTPUTS)
 _EV_SET = attr_setter(_EV_OUTPUTS)
+#: the outputs of the controller state alone (the DSC filters, weight norms and estimates), one setter
+_STATES = ("x2d", "x3d", "norm_w1", "norm_w3", "Wg1_hat", "Wg3_hat", "vartheta1", "vartheta3")
+_STATES_SET = attr_setter(_STATES)
 
 
 class GndscController(CoSimSlave):
@@ -158,7 +161,7 @@ class GndscController(CoSimSlave):
         self.xc = np.zeros(0)
         self._core = None
         self._core_key = None
-        self._norms = (None, None)
+        self._xc_outputs = (None, (), 0.0)
 
     def _params(self) -> GndscParams:
         return GndscParams(**{f.name: getattr(self, f.name) for f in dataclasses.fields(GndscParams)})
@@ -190,37 +193,36 @@ class GndscController(CoSimSlave):
         ev = c.evaluate(self.xc, y)
         self._ev, self._ev_y = ev, y  # advance uses both (doStep evaluates first if an input changed)
         _EV_SET(self, _EV_GET(ev))  # plain attributes (core); Python floats
-        head = self.xc[:c.W].tolist()
-        self.x2d = head[c.X2D]
-        self.x3d = head[c.X3D]
-        self.norm_w1, self.norm_w3 = self._norms_of_xc(c)
-        indirect = c.p.design == 1
-        self.Wg1_hat = head[c.WG1] if indirect else 0.0
-        self.Wg3_hat = head[c.WG3] if indirect else 0.0
-        self.vartheta1 = 0.0 if indirect else head[c.TH1]
-        self.vartheta3 = 0.0 if indirect else head[c.TH3]
+        _STATES_SET(self, self._of_xc(c)[1])
 
-    def _norms_of_xc(self, c):
-        """The weight norms of the current ``xc``, computed once per array (``xc`` is replaced, never
-        written into, so the cached array being ``xc`` means the norms are its own)."""
-        if self._norms[0] is not self.xc:
-            self._norms = (self.xc, c.norms(self.xc))
-        return self._norms[1]
+    def _of_xc(self, c):
+        """``(xc, outputs of xc alone, sum of the entries before the weights)`` for the current ``xc``,
+        computed once per array (``xc`` is replaced, never written into, so the cached array being
+        ``xc`` means the values are its own). The outputs are those of :data:`_STATES`."""
+        cached = self._xc_outputs
+        if cached[0] is not self.xc:
+            head = self.xc[:c.W].tolist()
+            n1, n3 = c.norms(self.xc)
+            if c.p.design == 1:
+                states = (head[c.X2D], head[c.X3D], n1, n3, head[c.WG1], head[c.WG3], 0.0, 0.0)
+            else:
+                states = (head[c.X2D], head[c.X3D], n1, n3, 0.0, 0.0, head[c.TH1], head[c.TH3])
+            cached = self._xc_outputs = (self.xc, states, sum(head))
+        return cached
 
     def step_check(self):
         # the states and the outputs of the states alone: the entries of xc before the weights and
         # the two weight norms (finite norms: finite weights, no overflow of the sum of squares);
         # the rest is evaluated when read
-        c = self.core()
-        n1, n3 = self._norms_of_xc(c)
-        head = sum(self.xc[:c.W].tolist())
-        if head - head == 0.0 and math.isfinite(n1) and math.isfinite(n3):
+        _, (_, _, n1, n3, _, _, _, _), head = self._of_xc(self.core())
+        total = head + n1 + n3
+        if total - total == 0.0:
             return None
         if not np.isfinite(self.xc).all():
             return "a controller state became non-finite"
         if not (math.isfinite(n1) and math.isfinite(n3)):
             return f"output norm_w1 or norm_w3 became {n1 if not math.isfinite(n1) else n3}"
-        return None  # finite entries whose sum overflows
+        return None  # finite values whose sum overflows
 
     def advance(self, t, h):
         # the new state is checked by step_check (a refused step restores the old one)
