@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import contextvars
 import copy
+import functools
 import keyword
 import math
 import operator
@@ -75,18 +76,18 @@ def attr_setter(names: Sequence[str]):
 
 
 def attrs_getter(obj: Any, names: Sequence[str]):
-    """``f(obj) -> tuple`` of ``obj``'s attributes ``names``, for this ``obj`` only: item look-ups in its
-    instance dict where each name is an instance attribute the class does not define (about a fifth
-    of ``getattr``'s cost on an instance with many attributes), else ``operator.attrgetter``."""
+    """``f() -> tuple`` of ``obj``'s attributes ``names``: item look-ups in its instance dict where
+    each name is an instance attribute the class does not define (about a fifth of ``getattr``'s
+    cost on an instance with many attributes), else ``operator.attrgetter``; for two names or more
+    called from C without a Python frame (``functools.partial``)."""
     d = getattr(obj, "__dict__", None)
-    cls = type(obj)
-    if names and d is not None and all(n in d and not hasattr(cls, n) for n in names):
-        g = operator.itemgetter(*names)
-        return (lambda o: g(d)) if len(names) > 1 else (lambda o: (g(d),))
     if not names:
-        return lambda o: ()
-    g = operator.attrgetter(*names)
-    return g if len(names) > 1 else (lambda o: (g(o),))
+        return tuple
+    if d is not None and all(n in d and not hasattr(type(obj), n) for n in names):
+        g, arg = operator.itemgetter(*names), d
+    else:
+        g, arg = operator.attrgetter(*names), obj
+    return functools.partial(g, arg) if len(names) > 1 else (lambda: (g(arg),))
 
 
 def quiet_runner(numpy_major: Optional[int] = None):
@@ -407,14 +408,14 @@ class SlaveCore:
         if self._cache_key != len(self.vars):
             self._structure()
         if self._good is None:  # the outputs kept if the evaluation fails: the start values
-            self._good = self._outputs_get(self)
+            self._good = self._outputs_get()
         try:
             self.update_outputs()
         except (ArithmeticError, ValueError) as e:
             self._eval_problem = f"outputs cannot be evaluated at t = {self.time} s: {e}"
             self.log(self._eval_problem, status=self._ERROR)
             return
-        now = self._outputs_get(self)
+        now = self._outputs_get()
         total = sum(now)
         if total - total != 0.0:  # an output is inf or nan: it does not leave the FMU
             bad = next(n for n in self._outputs if not math.isfinite(getattr(self, n)))
@@ -501,7 +502,7 @@ class SlaveCore:
         # evaluated from them and the states) and replaces a hidden array rather than writing into
         # it, so references are kept, not copies. A refused step restores them (_step_restore).
         saved = (self._get_fmu_state() if self._own_state
-                 else (self._hidden_get(self), self._dirty, self._stepped))
+                 else (self._hidden_get(), self._dirty, self._stepped))
         err = self.advance(current_time, step_size)
         if err is None:
             self._stepped = True
@@ -546,7 +547,7 @@ class SlaveCore:
 
     def _nonfinite_output(self) -> Optional[str]:
         self._structure()
-        total = sum(self._outputs_get(self))
+        total = sum(self._outputs_get())
         if total - total == 0.0:  # every output finite (an inf or nan makes the sum inf or nan)
             return None
         for name in self._outputs:

@@ -71,8 +71,9 @@ def test_attrs_getter_reads_instance_attributes_and_falls_back_for_class_ones():
     o.a, o.b = 1.0, 2.0
     get = attrs_getter(o, ("a", "b"))
     o.a = 3.0
-    assert get(o) == (3.0, 2.0) and attrs_getter(o, ("b",))(o) == (2.0,) and attrs_getter(o, ())(o) == ()
-    assert attrs_getter(o, ("a", "p"))(o) == (3.0, 5.0)  # a property: getattr
+    assert get() == (3.0, 2.0) and attrs_getter(o, ("b",))() == (2.0,) and attrs_getter(o, ())() == ()
+    assert attrs_getter(o, ("a", "p"))() == (3.0, 5.0)  # a property: getattr
+    assert attrs_getter(o, ("p",))() == (5.0,)
 
 
 def test_each_fmu_class_holds_the_step_callbacks_in_its_own_dict():
