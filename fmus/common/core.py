@@ -193,6 +193,8 @@ class SlaveCore:
     states from parameters and inputs; called on every output evaluation before the first doStep),
     :meth:`update_outputs` (outputs from current inputs and states) and
     :meth:`advance` (internal states over one step, inputs held; returns an error text or None).
+    ``update_outputs`` may also return the outputs it set as one tuple, in the order of
+    ``returned_outputs`` (default: the order of declaration); they are then not read back.
 
     A standard's mapping supplies ``FMI_VERSION``, ``_ERROR`` (its error status), :meth:`_variable`
     (the pythonfmu variable of a :class:`Var`), ``_base_set_float``/``_base_get_float`` (its
@@ -208,6 +210,9 @@ class SlaveCore:
     #: The callbacks the library calls every step, by name: each FMU class holds them in its own dict.
     _STEP_CALLBACKS: Tuple[str, ...] = ()
     hidden_state: Sequence[str] = ()
+    #: the order of the outputs in the tuple :meth:`update_outputs` returns, if it returns one
+    #: (None: the order of declaration)
+    returned_outputs: Optional[Sequence[str]] = None
     description = ""
     author = "hfv-cosim developers"
     version = "0.1.0"
@@ -305,8 +310,9 @@ class SlaveCore:
     def initialize(self) -> None:
         """Start internal states from parameters and the inputs seen at initialization."""
 
-    def update_outputs(self) -> None:
-        """Compute outputs from the current inputs and internal states."""
+    def update_outputs(self) -> Optional[tuple]:
+        """Compute outputs from the current inputs and internal states: set them, and return None
+        or the same values as a tuple (see ``returned_outputs``)."""
 
     def advance(self, t: float, h: float) -> Optional[str]:
         """Advance internal states from t to t + h with inputs held. Return None or an error text."""
@@ -410,16 +416,17 @@ class SlaveCore:
         if self._good is None:  # the outputs kept if the evaluation fails: the start values
             self._good = self._outputs_get()
         try:
-            self.update_outputs()
+            now = self.update_outputs()
         except (ArithmeticError, ValueError) as e:
             self._eval_problem = f"outputs cannot be evaluated at t = {self.time} s: {e}"
             self.log(self._eval_problem, status=self._ERROR)
             return
-        now = self._outputs_get()
+        if now is None:
+            now = self._outputs_get()
         total = sum(now)
         if total - total != 0.0:  # an output is inf or nan: it does not leave the FMU
-            bad = next(n for n in self._outputs if not math.isfinite(getattr(self, n)))
-            self._eval_problem = (f"output {bad} would be {getattr(self, bad)} at t = {self.time} s with the "
+            bad, value = next((n, v) for n, v in zip(self._outputs, now) if not math.isfinite(v))
+            self._eval_problem = (f"output {bad} would be {value} at t = {self.time} s with the "
                                   "current inputs: the last finite outputs are kept and doStep is refused")
             for name, value in zip(self._outputs, self._good):
                 setattr(self, name, value)
@@ -466,9 +473,15 @@ class SlaveCore:
         return getter
 
     def _structure(self):
-        """Cached output names and one getter for them (the variables are all declared in __init__)."""
+        """Cached output names (in the order of ``returned_outputs``) and one getter for them (the
+        variables are all declared in __init__)."""
         if self._cache_key != len(self.vars):
             outputs = self._names("output")
+            if self.returned_outputs is not None:
+                if sorted(self.returned_outputs) != sorted(outputs):
+                    raise ValueError(f"{type(self).__name__}.returned_outputs {list(self.returned_outputs)} "
+                                     f"must name each output once: {outputs}")
+                outputs = list(self.returned_outputs)
             self._outputs = outputs
             self._outputs_get = attrs_getter(self, outputs)
             self._hidden_get = attrs_getter(self, tuple(self.hidden_state))

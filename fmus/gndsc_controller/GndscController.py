@@ -125,16 +125,18 @@ OUTPUTS = {
 #: the outputs that are fields of the evaluation, one getter for all of them and one setter
 _EV_OUTPUTS = tuple(n for n in OUTPUTS if n in {f.name for f in dataclasses.fields(Evaluation)})
 _EV_GET = operator.attrgetter(*_EV_OUTPUTS)
-_EV_SET = attr_setter(_EV_OUTPUTS)
-#: the outputs of the controller state alone (the DSC filters, weight norms and estimates), one setter
+#: the outputs of the controller state alone (the DSC filters, weight norms and estimates)
 _STATES = ("x2d", "x3d", "norm_w1", "norm_w3", "Wg1_hat", "Wg3_hat", "vartheta1", "vartheta3")
-_STATES_SET = attr_setter(_STATES)
+#: every output, in the order update_outputs returns them (one setter)
+_RETURNED = _EV_OUTPUTS + _STATES
+_OUTPUTS_SET = attr_setter(_RETURNED)
 
 
 class GndscController(CoSimSlave):
     description = ("Global neural dynamic surface controller of the HFV attitude (Xu, Yang, Pan, "
                    "TNNLS 26(10), 2015): indirect (Section IV) and direct (Section V) designs")
     hidden_state = ("xc",)
+    returned_outputs = _RETURNED
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -192,8 +194,9 @@ class GndscController(CoSimSlave):
         y = self._measurement()
         ev = c.evaluate(self.xc, y)
         self._ev, self._ev_y = ev, y  # advance uses both (doStep evaluates first if an input changed)
-        _EV_SET(self, _EV_GET(ev))  # plain attributes (core); Python floats
-        _STATES_SET(self, self._of_xc(c)[1])
+        y = _EV_GET(ev) + self._of_xc(c)[1]  # Python floats
+        _OUTPUTS_SET(self, y)  # plain attributes (core)
+        return y
 
     def _of_xc(self, c):
         """``(xc, outputs of xc alone, sum of the entries before the weights)`` for the current ``xc``,

@@ -30,6 +30,7 @@ class HfvPlant(CoSimSlave):
     description = ("Rigid longitudinal hypersonic flight vehicle (Parker et al. 2007 curve fits) "
                    "as in Xu, Yang, Pan, TNNLS 26(10), 2015, eqs. (1)-(5)")
     hidden_state = ("x_V", "x_h", "x_alpha", "x_gamma", "x_q")
+    returned_outputs = OUTPUTS
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -127,8 +128,9 @@ class HfvPlant(CoSimSlave):
 
     def update_outputs(self):
         de, phi = self._inputs()
-        _OUTPUTS_SET(self, outputs(self.x_V, self.x_h, self.x_alpha, self.x_gamma, self.x_q, de, phi,
-                                   self._coefficients()))
+        y = outputs(self.x_V, self.x_h, self.x_alpha, self.x_gamma, self.x_q, de, phi, self._coefficients())
+        _OUTPUTS_SET(self, y)
+        return y
 
     # step_check: the default (every output evaluated with the inputs held and checked; the master
     # reads the state outputs next, before it sets new inputs)

@@ -61,9 +61,10 @@ class VelocityPid(CoSimSlave):
         self.x_f = float(self.r[0]) - self.V  # no derivative kick at t = 0 (a Python float, as I)
 
     def update_outputs(self):
-        self.V_r = float(self.r[0])
-        self.e_V = self.V_r - self.V
-        self.Phi = output(self._gains(), PidState(self.I, self.x_f), self.e_V)[0]
+        V_r = float(self.r[0])
+        e_V = V_r - self.V
+        self.Phi, self.V_r, self.e_V = y = (output(self._gains(), PidState(self.I, self.x_f), e_V)[0], V_r, e_V)
+        return y  # in the order of declaration
 
     def step_check(self):
         # the states; the outputs V_r = r[0] and, with the input V, e_V and Phi are evaluated when read

@@ -92,3 +92,36 @@ def test_each_fmu_class_holds_the_step_callbacks_in_its_own_dict():
             assert own is (Sub.__dict__["do_step"] if (cls, name) == (Sub, "do_step") else getattr(CoSimSlave, name))
     s = _pid()
     assert s.do_step(0.0, 0.01) is True and s.get_real([s._vr_by_name["V_r"]])[0] == s.V_r
+
+
+def test_the_tuple_update_outputs_returns_is_what_the_outputs_are_set_to():
+    # each FMU returns its outputs as one tuple (in returned_outputs order); the values read are
+    # that tuple and the attributes hold the same values
+    from fmus.gndsc_controller.GndscController import GndscController
+    from fmus.hfv_plant.HfvPlant import HfvPlant
+    from fmus.velocity_pid.VelocityPid import VelocityPid
+
+    for cls in (HfvPlant, GndscController, VelocityPid):
+        s = cls(instance_name="x", resources="", visible=False)
+        s.setup_experiment(0.0, 10.0, None)
+        s.enter_initialization_mode()
+        s.exit_initialization_mode()
+        for k in range(3):
+            assert s.do_step(0.01 * k, 0.01)
+            outs = [v for v in s.vars.values() if v.causality.name == "output"]
+            got = s.get_real([v.value_reference for v in outs])
+            assert got == [getattr(s, v.name) for v in outs], cls.__name__
+            if cls.returned_outputs is not None:
+                assert s._good == tuple(getattr(s, n) for n in cls.returned_outputs), cls.__name__
+        assert not [m.msg for m in s._get_log_queue()]
+
+
+def test_returned_outputs_must_name_each_output_once():
+    from fmus.velocity_pid.VelocityPid import VelocityPid
+
+    class Bad(VelocityPid):
+        returned_outputs = ("Phi", "V_r")
+
+    s = Bad(instance_name="x", resources="", visible=False)
+    with pytest.raises(ValueError, match="returned_outputs .* must name each output once"):
+        s._structure()
