@@ -412,7 +412,7 @@ class _Timers:
 #: per FMU class: (module suffix, class, methods called by the importer), and where its maths is:
 #: (module suffix, owner (class name or None for module globals), names)
 _FMU_PARTS = {
-    "HfvPlant": ("hfv_plant.HfvPlant", [("hfv_plant.HfvPlant", None, ("integrate", "state_forces", "input_forces"))]),
+    "HfvPlant": ("hfv_plant.HfvPlant", [("hfv_plant.HfvPlant", None, ("integrate", "outputs"))]),
     "GndscController": ("gndsc_controller.GndscController",
                         [("gndsc_controller.gndsc", "Gndsc", ("evaluate", "advance", "norms"))]),
     "VelocityPid": ("velocity_pid.VelocityPid", [("velocity_pid.VelocityPid", None, ("advance_and_prefilter", "output"))]),
