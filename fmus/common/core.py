@@ -411,8 +411,7 @@ class SlaveCore:
             if self._param_problems:
                 return
             self.initialize()
-        if self._cache_key != len(self.vars):
-            self._structure()
+            self._structure()  # built before the first step, kept after it
         if self._good is None:  # the outputs kept if the evaluation fails: the start values
             self._good = self._outputs_get()
         try:
@@ -612,4 +611,5 @@ class SlaveCore:
         self._param_problems = list(state.get("__param_problems__", []))
         self._good = None  # the restored outputs are the last finite ones
         self._dirty = True  # outputs are recomputed from the restored inputs and states
+        self._structure()  # a state taken after the first step: the evaluation needs it built
         self._state_restored()

@@ -125,3 +125,25 @@ def test_returned_outputs_must_name_each_output_once():
     s = Bad(instance_name="x", resources="", visible=False)
     with pytest.raises(ValueError, match="returned_outputs .* must name each output once"):
         s._structure()
+
+
+def test_a_state_taken_after_steps_goes_on_in_a_fresh_instance():
+    # FMI lets a state serialized by one instance be set into another: the fresh one has never
+    # evaluated its outputs, yet reads and steps on exactly as the first
+    from fmus.gndsc_controller.GndscController import GndscController
+    from fmus.hfv_plant.HfvPlant import HfvPlant
+
+    for cls in (HfvPlant, GndscController, VelocityPid):
+        a, b = (cls(instance_name=n, resources="", visible=False) for n in "ab")
+        a.setup_experiment(0.0, 10.0, None)
+        a.enter_initialization_mode()
+        a.exit_initialization_mode()
+        for k in range(3):
+            assert a.do_step(0.01 * k, 0.01)
+        b.setup_experiment(0.0, 10.0, None)
+        b._set_fmu_state(a._get_fmu_state())
+        vrs = [v.value_reference for v in a.vars.values() if v.causality.name == "output"]
+        assert b.get_real(vrs) == a.get_real(vrs), cls.__name__
+        assert b.do_step(0.03, 0.01) and a.do_step(0.03, 0.01)
+        assert b.get_real(vrs) == a.get_real(vrs), cls.__name__
+        assert not [m.msg for m in b._get_log_queue()]
