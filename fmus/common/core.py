@@ -248,6 +248,7 @@ class SlaveCore:
         # fast paths (see _plain_real): Real variables with the library's default getter/setter
         self._plain: Dict[int, str] = {}
         self._real_getters: Dict[Tuple[int, ...], Any] = {}
+        self._output_items: Dict[Tuple[int, ...], Any] = {}  # getters of batches of outputs from _good
         self._real_setters: Dict[Tuple[int, ...], Any] = {}
         self._cache_key = -1
         self._good: Optional[tuple] = None  # the outputs after the last evaluation, all finite
@@ -439,23 +440,24 @@ class SlaveCore:
         if self._dirty:
             self._quiet(self._refresh)
         key = tuple(vrs)
+        item = self._output_items.get(key)
+        if item is not None and not self._dirty:
+            # outputs up to date: the values the evaluation just checked (self._good), numbers the
+            # library reads as C doubles (PyFloat_AsDouble) with or without a float() here
+            return list(item(self._good))
         getter = self._real_getters.get(key)
         if getter is None:
             getter = self._real_getter(key)
         if getter is False:
             return self._base_get_float(vrs)
-        item, attr, one = getter
-        if item is not None and not self._dirty:
-            # outputs up to date: the values the evaluation just checked (self._good), numbers the
-            # library reads as C doubles (PyFloat_AsDouble) with or without a float() here
-            return [item(self._good)] if one else list(item(self._good))
+        attr, one = getter
         v = attr(self)
         return [float(v)] if one else list(map(float, v))
 
     def _real_getter(self, key: Tuple[int, ...]):
-        """For a batch of plain Real value references: (getter of their values from the tuple of
-        outputs, or None when not all are outputs; attrgetter of the attributes; one value).
-        False: use the library's loop, which also raises for unknown or non-Real references."""
+        """For a batch of plain Real value references: (attrgetter of the attributes, one value), and
+        where all are outputs their getter from the tuple of outputs in ``_output_items``. False: use
+        the library's loop, which also raises for unknown or non-Real references."""
         plain = self._plain
         if not key or any(vr not in plain for vr in key):
             getter = False
@@ -463,10 +465,15 @@ class SlaveCore:
             names = [plain[vr] for vr in key]
             self._structure()
             pos = {n: k for k, n in enumerate(self._outputs)}
-            item = operator.itemgetter(*(pos[n] for n in names)) if all(n in pos for n in names) else None
-            if names == list(self._outputs) and len(names) > 1:
-                item = tuple  # every output in order: the tuple itself (list() of it is the answer)
-            getter = (item, operator.attrgetter(*names), len(key) == 1)
+            if all(n in pos for n in names) and len(self._output_items) < 256:
+                if names == list(self._outputs):
+                    item = tuple  # every output in order: the tuple itself
+                elif len(names) == 1:
+                    item = operator.itemgetter(slice(pos[names[0]], pos[names[0]] + 1))  # a 1-tuple
+                else:
+                    item = operator.itemgetter(*(pos[n] for n in names))
+                self._output_items[key] = item
+            getter = (operator.attrgetter(*names), len(key) == 1)
         if len(self._real_getters) < 256:
             self._real_getters[key] = getter
         return getter
