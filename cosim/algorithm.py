@@ -186,9 +186,23 @@ class Algorithm:
         self._do_steps: Optional[tuple] = None  # every slave's do_step, bound when first stepped
         self._uniform_exchange = None  # the compiled exchange of every slave (see step_exchange) or False
         self._program = None  # the uniform base step as one program of calls from C, or False
-        self.calls = {"get": 0, "set": 0, "step": 0}
+        self._calls = {"get": 0, "set": 0, "step": 0}
+        self._program_runs = 0  # base steps made by the program not yet added to calls
+        self._program_calls = (0, 0, 0)  # the steps, gets and sets of one run of the program
         if self.scheme is Scheme.DEPENDENCY:
             self.plan(tuple(True for _ in self.slaves))  # refuse an algebraic loop before running
+
+    @property
+    def calls(self) -> Dict[str, int]:
+        """FMI calls made so far: ``{"get": n, "set": n, "step": n}``."""
+        if self._program_runs:
+            k, (n_step, n_get, n_set) = self._program_runs, self._program_calls
+            c = self._calls
+            c["step"] += k * n_step
+            c["get"] += k * n_get
+            c["set"] += k * n_set
+            self._program_runs = 0
+        return self._calls
 
     # ---- schedule ------------------------------------------------------------------------------
     def active(self, n: int) -> Tuple[bool, ...]:
@@ -467,29 +481,31 @@ class Algorithm:
     def step_exchange(self, n: int, n_total: int, start: float, h: float) -> None:
         """:meth:`step` from point ``n``, then :meth:`exchange` at ``n + 1``. With every slave at
         the base step and a Jacobi or dependency exchange every base step is the same: each slave
-        steps by h, then the one exchange of all slaves (compiled once), without the dispatch."""
+        steps by h, then the one exchange of all slaves (compiled once), without the dispatch; as
+        one program of calls from C where the FMUs allow it (then first below)."""
+        prog = self._program
+        if prog and n < n_total:
+            t = start + n * h
+            failed = prog[0](t, h)
+            if failed is not None:
+                self._program_failed(prog, failed, t, h, start + (n + 1) * h)
+            t_end = t + h
+            for s in prog[1]:
+                s.time = t_end
+            self._program_runs += 1
+            return
         n1 = n + 1
         u = self._uniform_exchange
         if u is None:
             u = self._uniform_exchange = (self._compiled_plan(self.plan(self._every))
                                           if self._uniform and self.scheme is not Scheme.GAUSS_SEIDEL else False)
         if u and n1 <= n_total:
-            prog = self._program
             if prog is None:
                 prog = self._program = self._compile_program(u)
-            if prog:
-                t = start + n * h
-                failed = prog[0](t, h)
-                if failed is not None:
-                    self._program_failed(prog, failed, t, h, start + n1 * h)
-                t_end = t + h
-                for s in prog[1]:
-                    s.time = t_end
-                calls = self.calls
-                calls["step"] += prog[2]
-                calls["get"] += u[2]
-                calls["set"] += u[3]
-                return
+                if prog:
+                    self._program_calls = (prog[2], u[2], u[3])
+                    self.step_exchange(n, n_total, start, h)
+                    return
             self._step_every(start + n * h, h)
             self._run(u, start + n1 * h)
             return
