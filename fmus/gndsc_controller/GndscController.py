@@ -122,7 +122,7 @@ OUTPUTS = {
     "vartheta3": ("1", "robust gain estimate vartheta_3 (direct)", (), True),
 }
 
-#: the outputs that are fields of the evaluation, one getter for all of them and one setter
+#: the outputs that are fields of the evaluation, one getter for all of them
 _EV_OUTPUTS = tuple(n for n in OUTPUTS if n in {f.name for f in dataclasses.fields(Evaluation)})
 _EV_GET = operator.attrgetter(*_EV_OUTPUTS)
 #: the outputs of the controller state alone (the DSC filters, weight norms and estimates)
