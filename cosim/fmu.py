@@ -508,8 +508,7 @@ def unzip(path: Path) -> Tuple[str, bool]:
     removing its own copy cost ~15 ms of CPU and, on a slow disk, up to ~0.1 s of wall time per run.)"""
     from fmpy import extract
 
-    st = path.stat()
-    key = (str(path.resolve()), st.st_size, st.st_mtime_ns)
+    key = _file_key(path)
     with _UNZIPPED_LOCK:
         hit = _UNZIPPED.get(key)
     if hit is not None and os.path.isdir(hit[0]):
@@ -590,11 +589,32 @@ def _remove_unzipped() -> None:
                 del _UNZIPPED[key]
 
 
-def _read_md(path: Path, instance: str):
-    from fmpy import read_model_description
+def _file_key(path: Path) -> tuple:
+    """(resolved file, size, modification time): what says a file is still the one seen before."""
+    st = path.stat()
+    return str(path.resolve()), st.st_size, st.st_mtime_ns
 
+
+#: _file_key of an FMU file -> its model description, read once per process (~2 ms each) while the
+#: file stays the same; read only, shared by the process's runs
+_DESCRIPTIONS: Dict[tuple, object] = {}
+
+
+def _read_md(path: Path, instance: str):
     if not path.is_file():
         raise CosimError(f"{instance}: FMU file {path} not found")
+    key = _file_key(path)
+    md = _DESCRIPTIONS.get(key)
+    if md is None:
+        md = _read_new_md(path, instance)
+        if len(_DESCRIPTIONS) < _UNZIPPED_MAX:
+            _DESCRIPTIONS[key] = md
+    return md
+
+
+def _read_new_md(path: Path, instance: str):
+    from fmpy import read_model_description
+
     try:
         md = read_model_description(str(path), validate=False)
     except zipfile.BadZipFile:

@@ -116,3 +116,26 @@ def test_unzipped_folders_are_named_for_the_sweep(fmu_dir, tmp_path):
     shutil.copy(fmu_dir / "VelocityPid.fmu", path)
     d, _ = unzip(path)
     assert os.path.basename(d).startswith(f"{fmu._PREFIX}{fmu._host()}-{os.getpid()}-")
+
+
+def test_the_model_description_is_read_once_per_unchanged_file(fmu_dir, tmp_path):
+    import pytest
+
+    from cosim.errors import CosimError
+    from cosim.fmu import _read_md
+
+    path = tmp_path / "VelocityPid.fmu"
+    shutil.copy(fmu_dir / "VelocityPid.fmu", path)
+    md = _read_md(path, "pid")
+    assert _read_md(path, "pid") is md and md.modelName == "VelocityPid"
+    shutil.copy(fmu_dir / "HfvPlant.fmu", path)  # another FMU under the same name: read again
+    st = path.stat()
+    os.utime(path, ns=(st.st_atime_ns, st.st_mtime_ns + 1_000_000))
+    assert _read_md(path, "pid").modelName == "HfvPlant"
+    path.write_bytes(b"not a zip")  # errors are not kept: the file is read (and refused) each time
+    for _ in range(2):
+        with pytest.raises(CosimError, match="corrupt"):
+            _read_md(path, "pid")
+    path.unlink()
+    with pytest.raises(CosimError, match="not found"):
+        _read_md(path, "pid")
