@@ -125,6 +125,9 @@ OUTPUTS = {
 #: the outputs that are fields of the evaluation, one getter for all of them
 _EV_OUTPUTS = tuple(n for n in OUTPUTS if n in {f.name for f in dataclasses.fields(Evaluation)})
 _EV_GET = operator.attrgetter(*_EV_OUTPUTS)
+#: the parameters, as GndscParams names them, and one getter of their values
+_PARAM_NAMES = tuple(f.name for f in dataclasses.fields(GndscParams))
+_PARAMS_GET = operator.attrgetter(*_PARAM_NAMES)
 #: the outputs of the controller state alone (the DSC filters, weight norms and estimates)
 _STATES = ("x2d", "x3d", "norm_w1", "norm_w3", "Wg1_hat", "Wg3_hat", "vartheta1", "vartheta3")
 #: every output, in the order update_outputs returns them (one setter)
@@ -166,7 +169,7 @@ class GndscController(CoSimSlave):
         self._xc_outputs = (None, (), 0.0)
 
     def _params(self) -> GndscParams:
-        return GndscParams(**{f.name: getattr(self, f.name) for f in dataclasses.fields(GndscParams)})
+        return GndscParams(**dict(zip(_PARAM_NAMES, _PARAMS_GET(self))))
 
     def check_parameters(self):
         return self._params().problems()
@@ -174,10 +177,9 @@ class GndscController(CoSimSlave):
     def core(self) -> Gndsc:
         """The control law for the current parameters (fixed after initialization)."""
         if self._core is None or not self._stepped:
-            p = self._params()
-            key = dataclasses.astuple(p)
+            key = _PARAMS_GET(self)  # the parameters' values, which make the GndscParams
             if key != self._core_key:
-                self._core, self._core_key = Gndsc(p), key
+                self._core, self._core_key = Gndsc(self._params()), key
         return self._core
 
     def _state_restored(self):
