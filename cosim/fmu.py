@@ -36,6 +36,33 @@ _FMICALL = _load_fmicall()
 _OP_STEP, _OP_GET_FINITE, _OP_GET_INTO, _OP_SET_FROM = range(4)
 
 
+@functools.lru_cache(maxsize=None)
+def fmpy_slave(version: int):
+    """fmpy's ``FMU2Slave`` (``version`` 2) or ``FMU3Slave`` (3), deriving its table of FMI functions
+    once per process: fmpy reads each function's argument and result types from its annotated
+    methods with ``inspect`` at every instantiation (~3 ms an instance); here its own loader runs for
+    the first instance and the table it made is applied to each later instance's library."""
+    if version == 2:
+        from fmpy.fmi2 import FMU2Slave as base
+    else:
+        from fmpy.fmi3 import FMU3Slave as base
+    table: List[tuple] = []
+
+    def _loadFunctions(self) -> None:
+        if not table:
+            base._loadFunctions(self)
+            table[:] = [(n, f.argnames, f.argtypes, f.restype) for n, f in self._functions.items()]  # at once
+            return
+        dll, functions = self.dll, self._functions
+        for name, argnames, argtypes, restype in table:
+            f = getattr(dll, name)
+            f.argnames, f.argtypes, f.restype = argnames, argtypes, restype
+            functions[name] = f
+
+    # the same class name: fmpy picks the functions' prefix (fmi2, fmi3) by it
+    return type(base.__name__, (base,), {"_loadFunctions": _loadFunctions, "__module__": __name__})
+
+
 # ---- FMU adapter -------------------------------------------------------------------------------
 class _Logger:
     """One FMI logger callback for all instances; keeps the last messages of each instance."""
@@ -75,11 +102,9 @@ class FmuSlave:
 
     def __init__(self, name: str, path: Path, md, unzipdir: str, outputs: Sequence[str],
                  inputs: Sequence[str], logger: _Logger):
-        from fmpy.fmi2 import FMU2Slave
-
         self._describe(name, path, md, outputs, inputs, logger)
-        self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipdir,
-                             modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+        self.fmu = fmpy_slave(2)(guid=md.guid, unzipDirectory=unzipdir,
+                                 modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
         # the C functions fmpy wraps, called directly (status checked here: > fmi2Warning fails), as
         # fresh function pointers without argtypes: every argument is passed as a ctypes object of
         # the C type (no per-call conversion); see _raw
@@ -403,11 +428,11 @@ class FmuSlave3(FmuSlave):
 
     def __init__(self, name: str, path: Path, md, unzipdir: str, outputs: Sequence[str],
                  inputs: Sequence[str], logger: "_Logger3"):
-        from fmpy.fmi3 import FMU3Slave, fmi3Boolean, fmi3Float64
+        from fmpy.fmi3 import fmi3Boolean, fmi3Float64
 
         self._describe(name, path, md, outputs, inputs, logger)
-        self.fmu = FMU3Slave(guid=md.guid, unzipDirectory=unzipdir,
-                             modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+        self.fmu = fmpy_slave(3)(guid=md.guid, unzipDirectory=unzipdir,
+                                 modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
         fns = self.fmu._functions
         self._c_get, self._c_set, self._c_step = fns["fmi3GetFloat64"], fns["fmi3SetFloat64"], fns["fmi3DoStep"]
         self._flags = [fmi3Boolean(), fmi3Boolean(), fmi3Boolean()]
