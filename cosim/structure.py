@@ -11,10 +11,12 @@ step-size hint) that libcosim reads.
 from __future__ import annotations
 
 import tempfile
+import weakref
 import zipfile
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Dict, List, Optional, Sequence, Tuple
+from types import MappingProxyType
+from typing import Dict, List, Mapping, Optional, Sequence, Tuple
 from xml.etree import ElementTree as ET
 
 from cosim.errors import CosimError
@@ -291,8 +293,12 @@ class VariableInfo:
     start: Optional[str]
 
 
-def variables(md) -> Dict[str, VariableInfo]:
-    """The variables of a model description by name.
+#: model description -> its variables (variables() of a description made once, read only)
+_VARIABLES: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
+def variables(md) -> Mapping[str, VariableInfo]:
+    """The variables of a model description by name (a read-only mapping, made once per description).
 
     Parameters
     ----------
@@ -305,9 +311,18 @@ def variables(md) -> Dict[str, VariableInfo]:
         FMI 2.0's and SSP's (Real, Integer, Boolean, String): an FMI 3.0 Float64 is a Real, an Int32
         an Integer.
     """
-    return {v.name: VariableInfo(v.name, v.valueReference, FMI3_TYPES.get(v.type, v.type), v.causality,
-                                 v.variability, v.start)
-            for v in md.modelVariables}
+    try:
+        return _VARIABLES[md]
+    except (KeyError, TypeError):  # TypeError: an object without weak references is not kept
+        pass
+    found = MappingProxyType({v.name: VariableInfo(v.name, v.valueReference, FMI3_TYPES.get(v.type, v.type),
+                                                   v.causality, v.variability, v.start)
+                              for v in md.modelVariables})
+    try:
+        _VARIABLES[md] = found
+    except TypeError:
+        pass
+    return found
 
 
 #: FMI 3.0 types by the FMI 2.0 / SSP type they are connected and set as.

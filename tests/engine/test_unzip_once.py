@@ -139,3 +139,19 @@ def test_the_model_description_is_read_once_per_unchanged_file(fmu_dir, tmp_path
     path.unlink()
     with pytest.raises(CosimError, match="not found"):
         _read_md(path, "pid")
+
+
+def test_the_variables_of_a_description_are_made_once_and_read_only(fmu_dir):
+    import pytest
+    from fmpy import read_model_description
+
+    from cosim.structure import variables
+
+    md = read_model_description(str(fmu_dir / "VelocityPid.fmu"))
+    v = variables(md)
+    assert variables(md) is v and v["Phi"].causality == "output"
+    assert [n for n in v] == [x.name for x in md.modelVariables]
+    with pytest.raises(TypeError):
+        v["Phi"] = None  # shared by every caller: not to be changed by one
+    other = read_model_description(str(fmu_dir / "HfvPlant.fmu"))
+    assert variables(other) is not v and "delta_e" in variables(other)
