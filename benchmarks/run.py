@@ -160,12 +160,12 @@ def _remove_plain_files():
 
 class _Fmu:
     def __init__(self, path: Path, name: str):
-        from fmpy.fmi2 import FMU2Slave
+        from cosim.fmu import fmpy_slave  # fmpy's FMU2Slave, its function table made once, as the master's
 
         self.md, self.dir = _plain_file(path)
         self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
-        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.dir,
-                             modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
+        self.fmu = fmpy_slave(2)(guid=self.md.guid, unzipDirectory=self.dir,
+                                 modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
         self.fmu.instantiate()
         self.c = ctypes.c_void_p(self.fmu.component)
         # the C functions as the master calls them: with the GIL held (the FMUs run Python in this
