@@ -188,19 +188,18 @@ class Algorithm:
         self._program = None  # the uniform base step as one program of calls from C, or False
         self._calls = {"get": 0, "set": 0, "step": 0}
         self._program_runs = 0  # base steps made by the program not yet added to calls
-        self._program_calls = (0, 0, 0)  # the steps, gets and sets of one run of the program
         if self.scheme is Scheme.DEPENDENCY:
             self.plan(tuple(True for _ in self.slaves))  # refuse an algebraic loop before running
 
     @property
     def calls(self) -> Dict[str, int]:
         """FMI calls made so far: ``{"get": n, "set": n, "step": n}``."""
-        if self._program_runs:
-            k, (n_step, n_get, n_set) = self._program_runs, self._program_calls
-            c = self._calls
-            c["step"] += k * n_step
-            c["get"] += k * n_get
-            c["set"] += k * n_set
+        k = self._program_runs
+        if k:  # each run: the program's doSteps, then the exchange's gets and sets
+            c, u = self._calls, self._uniform_exchange
+            c["step"] += k * self._program[2]
+            c["get"] += k * u[2]
+            c["set"] += k * u[3]
             self._program_runs = 0
         return self._calls
 
@@ -503,7 +502,6 @@ class Algorithm:
             if prog is None:
                 prog = self._program = self._compile_program(u)
                 if prog:
-                    self._program_calls = (prog[2], u[2], u[3])
                     self.step_exchange(n, n_total, start, h)
                     return
             self._step_every(start + n * h, h)
