@@ -264,14 +264,13 @@ def outputs(V: float, h: float, alpha: float, gamma: float, q: float, delta_e: f
             c: PlantCoeffs) -> Tuple[float, ...]:
     """The outputs :data:`OUTPUTS` at a state and the inputs: the state, ``theta = alpha + gamma``
     and the :func:`forces` ``T, D, L, Myy, qbar``. Computed in the compiled :data:`OUTPUTS_KERNEL`
-    where it is built (the same operations, the same bits), else in Python; raises as
+    where it is built (the same operations, the same bits), else :func:`forces`; raises as
     :func:`state_forces` does (``OverflowError`` where the density law's exp overflows)."""
     if OUTPUTS_KERNEL is not None:
         y = OUTPUTS_KERNEL(V, h, alpha, gamma, q, delta_e, Phi, c)
         if y is not None:
             return y
-    qbar, D, L, a2, qSc, M0 = state_forces(V, h, alpha, c)
-    T, Myy = input_forces(alpha, a2, qSc, M0, delta_e, Phi, c)
+    T, D, L, Myy, qbar = forces(V, h, alpha, delta_e, Phi, c)
     return (V, h, alpha, gamma, alpha + gamma, q, T, D, L, Myy, qbar)
 
 
